@@ -1,0 +1,33 @@
+# Joint layouts known to dwbench. Facts as data: the code asks dwbench.data.joints, never re-derives them.
+# h36m17 is the canonical layout of every store (VideoPose3D / mmpose order).
+h36m17:
+  names: [pelvis, r_hip, r_knee, r_ankle, l_hip, l_knee, l_ankle, spine, thorax, neck_nose, head,
+          l_shoulder, l_elbow, l_wrist, r_shoulder, r_elbow, r_wrist]
+  parents: [-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 9, 8, 11, 12, 8, 14, 15]
+  left: [4, 5, 6, 11, 12, 13]
+  right: [1, 2, 3, 14, 15, 16]
+  root: 0
+# Human3.6M full 32-joint mocap skeleton (VideoPose3D common/h36m_dataset.py parents).
+h36m32:
+  parents: [-1, 0, 1, 2, 3, 4, 0, 6, 7, 8, 9, 0, 11, 12, 13, 14, 12, 16, 17, 18, 19, 20, 19, 22, 12, 24, 25, 26, 27, 28, 27, 30]
+  to_h36m17: [0, 1, 2, 3, 6, 7, 8, 12, 13, 14, 15, 17, 18, 19, 25, 26, 27]
+  # H36M-Toolbox picks 16 (left clavicle base) instead of 13 as thorax; both hang off joint 12.
+  to_h36m17_toolbox: [0, 1, 2, 3, 6, 7, 8, 12, 16, 14, 15, 17, 18, 19, 25, 26, 27]
+# MPI-INF-3DHP 28-joint training skeleton.
+mpi_inf_3dhp28:
+  names: [spine3, spine4, spine2, spine, pelvis, neck, head, head_top, left_clavicle, left_shoulder,
+          left_elbow, left_wrist, left_hand, right_clavicle, right_shoulder, right_elbow, right_wrist,
+          right_hand, left_hip, left_knee, left_ankle, left_foot, left_toe, right_hip, right_knee,
+          right_ankle, right_foot, right_toe]
+  to_h36m17: [4, 23, 24, 25, 18, 19, 20, 3, 5, 6, 7, 9, 10, 11, 14, 15, 16]
+  to_3dhp17: [7, 5, 14, 15, 16, 9, 10, 11, 23, 24, 25, 18, 19, 20, 4, 3, 6]
+# MPI-INF-3DHP 17-joint test order (annot_data.mat, mmpose mpi_inf_3dhp config).
+mpi_inf_3dhp17:
+  names: [head_top, neck, r_shoulder, r_elbow, r_wrist, l_shoulder, l_elbow, l_wrist, r_hip, r_knee,
+          r_ankle, l_hip, l_knee, l_ankle, pelvis, spine, head]
+  root: 14
+  to_h36m17: [14, 8, 9, 10, 11, 12, 13, 15, 1, 16, 0, 5, 6, 7, 2, 3, 4]
+# COCO 17 keypoints (Detectron pt_coco detections). Mapping to h36m17 is approximate: see joints.py.
+coco17:
+  names: [nose, l_eye, r_eye, l_ear, r_ear, l_shoulder, r_shoulder, l_elbow, r_elbow, l_wrist, r_wrist,
+          l_hip, r_hip, l_knee, r_knee, l_ankle, r_ankle]

@@ -1,0 +1,102 @@
+"""The in-memory form of one multi-view sequence, between a converter and the store.
+
+Every converter (``dwbench/data/converters/``) yields :class:`SequenceData`; the prepare pipeline adds
+2D sources and heatmaps and writes it with :class:`dwbench.data.store.StoreWriter`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DwbenchError
+from ..geometry.camera import Camera
+
+
+@dataclass
+class Source2D:
+    """One 2D source of a sequence.
+
+    Attributes:
+        keypoints: (V, T, J, 2) float32 pixels in each view's original image (distorted image coordinates).
+        confidence: (V, T, J) float32 in [0, 1].
+        heatmap_params: optional (V, T, J, 2, 4) float32 render parameters of a two-mode Gaussian heatmap
+            per joint, in heatmap pixels: ``[x, y, sigma, amplitude]`` for the main and the second mode
+            (amplitude 0 = no second mode). See :mod:`dwbench.data.heatmaps`.
+        heatmap_affine: optional (V, T, 2, 3) float32 image px -> heatmap px affine of each crop.
+        heatmaps: optional (V, T, J, H, W) float16 heatmaps given as such (e.g. SimpleBaseline output).
+        attrs: free-form JSON-able attributes (profile name, seed, detector name, ...).
+    """
+
+    keypoints: np.ndarray
+    confidence: np.ndarray
+    heatmap_params: np.ndarray | None = None
+    heatmap_affine: np.ndarray | None = None
+    heatmaps: np.ndarray | None = None
+    attrs: dict = field(default_factory=dict)
+
+
+@dataclass
+class SequenceData:
+    """One sequence of one subject seen by V cameras.
+
+    Attributes:
+        subject: e.g. ``"S9"``.
+        action: one of the 15 canonical actions (:func:`dwbench.data.specs.actions`), or a free label for
+            datasets without them (MPI-INF-3DHP: ``"Seq1"``...).
+        subaction: sub-action number (0 if none).
+        gt3d: (T, J, 3) float32, mm, world frame, h36m17 joint order.
+        cameras: V cameras (world -> camera, mm, pixels of the original images).
+        fps: frame rate in Hz.
+        sources: 2D sources by name (``"gt"``, ``"cpn"``, ``"synthetic:sb-like"``, ...).
+        split: ``"train"``, ``"test"`` or ``"other"``.
+    """
+
+    subject: str
+    action: str
+    subaction: int
+    gt3d: np.ndarray
+    cameras: list[Camera]
+    fps: float = 50.0
+    sources: dict[str, Source2D] = field(default_factory=dict)
+    split: str = "other"
+
+    @property
+    def name(self) -> str:
+        """Unique key in a store: ``"S9/Walking_1"``."""
+        return f"{self.subject}/{self.action}_{self.subaction}"
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.gt3d.shape[0])
+
+    @property
+    def n_views(self) -> int:
+        return len(self.cameras)
+
+    def validate(self, where: str = "") -> None:
+        """Check shapes and values; raise :class:`DwbenchError` naming the problem."""
+        g = np.asarray(self.gt3d)
+        ctx = where or self.name
+        if g.ndim != 3 or g.shape[2] != 3 or g.shape[0] < 1:
+            raise DwbenchError(f"{ctx}: gt3d must be (T, J, 3) with T >= 1, got {g.shape}")
+        if not np.all(np.isfinite(g)):
+            raise DwbenchError(f"{ctx}: gt3d has NaN or inf coordinates")
+        if np.abs(g).max() > 1e6:
+            raise DwbenchError(f"{ctx}: gt3d has coordinates beyond 1 km ({np.abs(g).max():.3g} mm)")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise DwbenchError(f"{ctx}: frame rate must be positive, got {self.fps}")
+        if self.n_views < 1:
+            raise DwbenchError(f"{ctx}: no cameras")
+        T, J = g.shape[:2]
+        for name, s in self.sources.items():
+            kp = np.asarray(s.keypoints)
+            if kp.shape != (self.n_views, T, J, 2):
+                raise DwbenchError(f"{ctx}: source {name!r} keypoints must be (V={self.n_views}, T={T}, J={J}, 2), "
+                                   f"got {kp.shape}")
+            if not np.all(np.isfinite(kp)):
+                raise DwbenchError(f"{ctx}: source {name!r} has NaN or inf keypoints")
+            if np.asarray(s.confidence).shape != (self.n_views, T, J):
+                raise DwbenchError(f"{ctx}: source {name!r} confidence must be (V, T, J), "
+                                   f"got {np.asarray(s.confidence).shape}")

@@ -1,0 +1,27 @@
+"""The one error type users see.
+
+Anything raised as :class:`DwbenchError` is printed by the CLI as a single line on
+stderr with exit status 2; everything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+class DwbenchError(Exception):
+    """Bad input or an impossible request, explained in one line.
+
+    ``path`` (optional) names the file the problem is about; it is prefixed to the message.
+    """
+
+    def __init__(self, message: str, path: str | os.PathLike | None = None):
+        self.path = None if path is None else os.fspath(path)
+        self.message = message
+        super().__init__(f"{self.path}: {message}" if self.path else message)
+
+
+def check(condition: bool, message: str, path: str | os.PathLike | None = None) -> None:
+    """Raise :class:`DwbenchError` with ``message`` unless ``condition`` holds."""
+    if not condition:
+        raise DwbenchError(message, path)
