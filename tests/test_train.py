@@ -1,0 +1,130 @@
+"""The one training loop: determinism, resume after a crash or SIGKILL, refusal of foreign checkpoints."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from dwbench.errors import DwbenchError
+from dwbench.train import TrainConfig, load_model_file, lr_at, train
+
+
+class ToyTask:
+    """Noisy linear regression with a BatchNorm and dropout, so RNG and buffers matter."""
+
+    method = "toy"
+
+    def __init__(self, crash_at=None, width=4):
+        self.crash_at, self.width, self.calls = crash_at, width, 0
+        rng = np.random.default_rng(0)
+        self.x = rng.normal(size=(64, 3)).astype(np.float32)
+        self.y = (self.x @ np.array([1.0, -2.0, 0.5], dtype=np.float32))[:, None]
+
+    def config(self):
+        return {"width": self.width, "interval": 1}
+
+    def build_model(self):
+        return torch.nn.Sequential(torch.nn.Linear(3, self.width), torch.nn.BatchNorm1d(self.width),
+                                   torch.nn.Dropout(0.1), torch.nn.Linear(self.width, 1))
+
+    def n_items(self):
+        return len(self.x)
+
+    def batch(self, idx):
+        return torch.from_numpy(self.x[idx]), torch.from_numpy(self.y[idx])
+
+    def loss(self, model, batch):
+        self.calls += 1
+        if self.crash_at is not None and self.calls == self.crash_at:
+            raise RuntimeError("simulated crash")
+        x, y = batch
+        return torch.nn.functional.mse_loss(model(x), y)
+
+    def validate(self, model):
+        x, y = self.batch(np.arange(len(self.x)))
+        return {"val_mse": float(torch.nn.functional.mse_loss(model(x), y))}
+
+
+CFG = TrainConfig(epochs=3, batch_size=8, lr=1e-2, lr_milestones=[2], lr_gamma=0.5, checkpoint_every=5, seed=3)
+
+
+def _weights(rec):
+    return {k: v.clone() for k, v in rec["state_dict"].items()}
+
+
+def test_same_seed_same_weights(tmp_path):
+    a = _weights(train(ToyTask(), tmp_path / "a", CFG, quiet=True))
+    b = _weights(train(ToyTask(), tmp_path / "b", CFG, quiet=True))
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    c = _weights(train(ToyTask(), tmp_path / "c", TrainConfig(**{**CFG.to_dict(), "seed": 4}), quiet=True))
+    assert any(not torch.equal(a[k], c[k]) for k in a if a[k].is_floating_point())
+
+
+def test_resume_after_crash_gives_same_weights(tmp_path):
+    ref = _weights(train(ToyTask(), tmp_path / "ref", CFG, quiet=True))
+    with pytest.raises(RuntimeError):
+        train(ToyTask(crash_at=13), tmp_path / "run", CFG, quiet=True)
+    assert (tmp_path / "run" / "checkpoint.pt").exists() and not (tmp_path / "run" / "model.pt").exists()
+    rec = train(ToyTask(), tmp_path / "run", CFG, quiet=True)
+    for k in ref:
+        assert torch.equal(ref[k], rec["state_dict"][k]), k
+    assert [r["step"] for r in rec["log"]] == list(range(1, 25))
+
+
+def test_checkpoint_for_other_architecture_is_refused(tmp_path):
+    with pytest.raises(RuntimeError):
+        train(ToyTask(crash_at=7), tmp_path / "run", CFG, quiet=True)
+    with pytest.raises(DwbenchError, match="width"):
+        train(ToyTask(width=8), tmp_path / "run", CFG, quiet=True)
+    train(ToyTask(), tmp_path / "done", CFG, quiet=True)
+    with pytest.raises(DwbenchError, match="method"):
+        load_model_file(tmp_path / "done" / "model.pt", "densewarper")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(DwbenchError):
+        load_model_file(tmp_path / "junk.pt", "toy")
+
+
+def test_lr_schedule_counts_repeated_milestones():
+    cfg = TrainConfig(lr=1e-4, lr_milestones=[10, 10], lr_gamma=0.2)  # the official code's [10, 10]
+    assert lr_at(cfg, 9) == pytest.approx(1e-4)
+    assert lr_at(cfg, 10) == pytest.approx(4e-6)
+
+
+SCRIPT = textwrap.dedent("""
+    import sys, time
+    sys.path.insert(0, {tests!r})
+    from test_train import ToyTask, CFG
+    from dwbench.train import train, TrainConfig
+    class Slow(ToyTask):
+        def loss(self, model, batch):
+            time.sleep({sleep})
+            return super().loss(model, batch)
+    train(Slow(), sys.argv[1], CFG, quiet=True)
+""")
+
+
+def test_sigkill_then_resume(tmp_path):
+    script = tmp_path / "job.py"
+    script.write_text(SCRIPT.format(tests=os.path.dirname(__file__), sleep=0.05))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, str(script), str(out)])
+    deadline = time.time() + 60
+    while not (out / "checkpoint.pt").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "model.pt").exists()
+    resumed = train(ToyTask(), out, CFG, quiet=True)
+    ref = train(ToyTask(), tmp_path / "ref", CFG, quiet=True)
+    for k in ref["state_dict"]:
+        assert torch.equal(ref["state_dict"][k], resumed["state_dict"][k]), k
