@@ -21,19 +21,22 @@ class Source2D:
     Attributes:
         keypoints: (V, T, J, 2) float32 pixels in each view's original image (distorted image coordinates).
         confidence: (V, T, J) float32 in [0, 1].
-        heatmap_params: optional (V, T, J, 2, 4) float32 render parameters of a two-mode Gaussian heatmap
-            per joint, in heatmap pixels: ``[x, y, sigma, amplitude]`` for the main and the second mode
-            (amplitude 0 = no second mode). See :mod:`dwbench.data.heatmaps`.
-        heatmap_affine: optional (V, T, 2, 3) float32 image px -> heatmap px affine of each crop.
-        heatmaps: optional (V, T, J, H, W) float16 heatmaps given as such (e.g. SimpleBaseline output).
+        modes: optional (V, T, J, 2, 4) float32 description of the detector's heatmap as two Gaussian
+            modes in the ORIGINAL image: ``[x_px, y_px, sigma_scale, amplitude]`` for the main mode and a
+            second mode (amplitude 0 = none). ``sigma_scale`` multiplies the store's base heatmap sigma.
+            ``None`` means one clean mode at the keypoint with amplitude 1 (GT-like).
+        heatmaps: optional (V, T, J, H, W) float16 heatmaps given as such (e.g. SimpleBaseline output),
+            with their ``heatmap_affine``.
+        heatmap_affine: optional (V, T, 2, 3) float32 image px -> heatmap px affine of each crop (only with
+            ``heatmaps``; otherwise the prepare pipeline computes the crops).
         attrs: free-form JSON-able attributes (profile name, seed, detector name, ...).
     """
 
     keypoints: np.ndarray
     confidence: np.ndarray
-    heatmap_params: np.ndarray | None = None
-    heatmap_affine: np.ndarray | None = None
+    modes: np.ndarray | None = None
     heatmaps: np.ndarray | None = None
+    heatmap_affine: np.ndarray | None = None
     attrs: dict = field(default_factory=dict)
 
 
