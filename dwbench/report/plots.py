@@ -1,0 +1,303 @@
+"""Figures of run folders (matplotlib, Agg backend, each saved as PNG and PDF).
+
+- per-action grouped bars across runs (``per_action_<metric>``);
+- error vs frame interval (ms) and vs non-uniform window, when runs vary them;
+- training curves of runs with ``train_log.jsonl`` (in the run folder or metrics.json ``train_dir``);
+- :func:`plot_error_over_time`: per-output error of one sequence over time with the capture schedule below;
+- :func:`plot_skeleton`: a 3D pose (ground truth and prediction) and its projection into every view.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..data.specs import action_short, actions
+from ..errors import DwbenchError
+from .tables import METRICS, Run, load_runs, source_title
+
+_DPI = 150
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, out: Path) -> list[Path]:
+    """Save ``fig`` as ``out.png`` and ``out.pdf``; returns both paths."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    paths = [out.with_suffix(".png"), out.with_suffix(".pdf")]
+    for p in paths:
+        fig.savefig(p, dpi=_DPI, bbox_inches="tight")
+    _plt().close(fig)
+    return paths
+
+
+def _run_label(r: Run) -> str:
+    parts = [r.label, r.input_type]
+    if r.get("interval") not in (None, 1):
+        parts.append(f"k={r.get('interval')}")
+    if r.get("window") is not None:
+        parts.append(f"x={r.get('window')}")
+    if r.get("ablation") not in (None, "full"):
+        parts.append(str(r.get("ablation")))
+    return f"{' '.join(parts)} [{source_title(r.source)[5:]}]"
+
+
+def plot_per_action(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
+    """Grouped bars: one group per action (paper order) plus Avg, one bar per run. Returns the files."""
+    plt = _plt()
+    mkey, mtitle = METRICS[metric]
+    names = [a for a in actions() if any(r.value(mkey, a) is not None for r in runs)]
+    if not names:
+        names = sorted({a for r in runs for a in ((r.get(mkey) or {}).get("per_action") or {})})
+    labels = [action_short(a) for a in names] + ["Avg"]
+    width = 0.8 / max(len(runs), 1)
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.7 * len(labels) * max(1, len(runs) / 3)), 4.2))
+    x = np.arange(len(labels))
+    for i, r in enumerate(runs):
+        vals = [r.value(mkey, a) for a in names] + [r.value(mkey)]
+        ax.bar(x - 0.4 + width * (i + 0.5), [np.nan if v is None else v for v in vals], width,
+               label=_run_label(r))
+    ax.set_xticks(x, labels, rotation=45, ha="right")
+    ax.set_ylabel(mtitle)
+    ax.set_title(f"{mtitle} per action")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, ncol=min(3, len(runs)), loc="upper left", bbox_to_anchor=(0, -0.22))
+    return _save(fig, out)
+
+
+def _line_plot(series: dict[str, list[tuple[float, float]]], xlabel: str, ylabel: str, title: str,
+               out: Path) -> list[Path]:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for name, pts in series.items():
+        pts = sorted(pts)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=name)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out)
+
+
+def plot_vs_interval(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
+    """Error against the frame interval in ms, one line per method (uniform schedules only)."""
+    mkey, mtitle = METRICS[metric]
+    series: dict[str, list[tuple[float, float]]] = {}
+    for r in runs:
+        v = r.value(mkey)
+        if r.get("window") is None and r.get("interval") is not None and v is not None:
+            name = f"{r.label} {r.input_type} [{source_title(r.source)[5:]}]"
+            series.setdefault(name, []).append((r.frame_ms * int(r.get("interval")), v))
+    return _line_plot(series, "interval between captures (ms)", mtitle, f"{mtitle} vs interval", out)
+
+
+def plot_vs_window(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
+    """Error against the non-uniform window x (uniform interval-1 interleaving counts as x = number of views)."""
+    mkey, mtitle = METRICS[metric]
+    series: dict[str, list[tuple[float, float]]] = {}
+    for r in runs:
+        v = r.value(mkey)
+        if v is not None and (r.get("window") is not None or
+                              (r.input_type.lower() == "sparse" and r.get("interval") == 1)):
+            name = f"{r.label} [{source_title(r.source)[5:]}]"
+            series.setdefault(name, []).append((float(r.get("window") or r.n_views), v))
+    return _line_plot(series, "non-uniform window x (frames)", mtitle, f"{mtitle} vs window", out)
+
+
+def train_log_path(run: Run) -> Path | None:
+    """``train_log.jsonl`` of a run folder, or of the training folder metrics.json names (``train_dir``)."""
+    candidates = [run.path / "train_log.jsonl"]
+    if run.get("train_dir"):
+        td = Path(run.get("train_dir"))
+        candidates.append(td / "train_log.jsonl" if td.is_absolute() else run.path / td / "train_log.jsonl")
+        candidates.append(td / "train_log.jsonl")
+    return next((p for p in candidates if p.is_file()), None)
+
+
+def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
+    """Loss (log scale) against step and, where logged, validation MPJPE (mm) on a second axis."""
+    plt = _plt()
+    rows = []
+    for n, line in enumerate(Path(log).read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                raise DwbenchError(f"line {n} is not JSON", log) from None
+    loss = [(r["step"], r["loss"]) for r in rows if "step" in r and r.get("loss") is not None]
+    val = [(r["step"], r["val_mpjpe_mm"]) for r in rows if "step" in r and r.get("val_mpjpe_mm") is not None]
+    if not loss and not val:
+        raise DwbenchError("no line with `step` and `loss`", log)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    if loss:
+        ax.plot(*zip(*loss), color="tab:blue", label="training loss")
+        ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss", color="tab:blue")
+    if val:
+        ax2 = ax.twinx()
+        ax2.plot(*zip(*val), color="tab:red", marker="o", label="validation MPJPE")
+        ax2.set_ylabel("validation MPJPE (mm)", color="tab:red")
+    ax.set_title(title or "training")
+    ax.grid(alpha=0.3)
+    return _save(fig, out)
+
+
+def _captures(run_dir: Path, n_frames: int | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(frame, view) arrays of the schedule used for a sequence of ``n_frames`` (``schedule.json``)."""
+    p = run_dir / "schedule.json"
+    if not p.is_file():
+        return None
+    d = json.loads(p.read_text())
+    sched = d.get(str(n_frames)) if n_frames is not None else None
+    sched = sched or (d if "captures" in d else next(iter(d.values()), None))
+    if not isinstance(sched, dict) or "captures" not in sched:
+        return None
+    return np.asarray(sched["captures"]["frame"]), np.asarray(sched["captures"]["view"])
+
+
+def plot_error_over_time(run_dir: str | os.PathLike, out: str | os.PathLike, sequence: str | None = None,
+                         fps: float = 50.0) -> list[Path]:
+    """Root-relative MPJPE (mm) of each output of one sequence over time, its capture schedule underneath.
+
+    Args:
+        run_dir: a run folder with ``predictions.h5`` (and ``schedule.json`` for the lower panel).
+        out: file path without suffix; PNG and PDF are written.
+        sequence: ``"S9/Walking_1"``; default the first sequence in the file.
+        fps: frame rate for the time axis (the run's ``interval_ms / interval`` where metrics.json has it).
+    """
+    import h5py
+
+    from .. import metrics
+
+    run_dir, out = Path(run_dir), Path(out)
+    p = run_dir / "predictions.h5"
+    if not p.is_file():
+        raise DwbenchError("no predictions.h5 in this run folder", run_dir)
+    with h5py.File(p, "r") as f:
+        names = [f"{s}/{a}" for s in f["sequences"] for a in f["sequences"][s]]
+        name = sequence or (names[0] if names else None)
+        if name not in names:
+            raise DwbenchError(f"no sequence {name!r} in predictions.h5 ({len(names)} sequences)", p)
+        g = f["sequences"][name]
+        frames, pred, gt = g["frames"][()], g["pred3d"][()], g["gt3d"][()]
+        n_frames = int(g.attrs["n_frames"]) if "n_frames" in g.attrs else None
+    if (run_dir / "metrics.json").is_file():
+        fps = 1000.0 / Run(run_dir, run_dir.name, json.loads((run_dir / "metrics.json").read_text())).frame_ms
+    err = metrics.mpjpe_root_relative(pred.astype(np.float64), gt.astype(np.float64))
+    caps = _captures(run_dir, n_frames)
+    plt = _plt()
+    fig, axes = plt.subplots(2 if caps else 1, 1, figsize=(9, 4.8 if caps else 3.2), sharex=True, squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 1]} if caps else None)
+    t = frames * 1000.0 / fps
+    axes[0, 0].plot(t, err, lw=1.0, marker=".", ms=3)
+    axes[0, 0].set_ylabel("MPJPE (mm)")
+    axes[0, 0].set_title(f"{run_dir.name}: {name}")
+    axes[0, 0].grid(alpha=0.3)
+    if caps:
+        cf, cv = caps
+        keep = cf <= frames.max() if frames.size else np.ones_like(cf, bool)
+        ax = axes[1, 0]
+        ax.scatter(cf[keep] * 1000.0 / fps, cv[keep], marker="|", s=60, c=cv[keep], cmap="tab10", vmin=0, vmax=9)
+        views = np.unique(cv)
+        ax.set_yticks(views, [f"view {v + 1}" for v in views])
+        ax.set_ylim(views.min() - 0.5, views.max() + 0.5)
+        ax.set_ylabel("captures")
+    axes[-1, 0].set_xlabel("time (ms)")
+    return _save(fig, out)
+
+
+def plot_skeleton(run_dir: str | os.PathLike, store_path: str | os.PathLike, sequence: str, frame: int,
+                  out: str | os.PathLike) -> list[Path]:
+    """Ground-truth and predicted 3D pose (mm, world) at ``frame`` and their projections into every view (px).
+
+    ``frame`` must be one of the sequence's output frames in ``predictions.h5``.
+    """
+    import h5py
+
+    from ..data.specs import skeleton
+    from ..data.store import open_store
+    from ..geometry.camera import project
+
+    run_dir, out = Path(run_dir), Path(out)
+    with h5py.File(run_dir / "predictions.h5", "r") as f:
+        if f"sequences/{sequence}" not in f:
+            raise DwbenchError(f"no sequence {sequence!r} in predictions.h5", run_dir)
+        g = f["sequences"][sequence]
+        hit = np.flatnonzero(g["frames"][()] == frame)
+        if hit.size == 0:
+            raise DwbenchError(f"frame {frame} is not an output frame of {sequence}", run_dir)
+        pred = g["pred3d"][int(hit[0])].astype(np.float64)
+    with open_store(store_path) as store:
+        seq = store.sequence(sequence)
+        gt = np.asarray(seq.gt3d[frame], dtype=np.float64)
+        cams = seq.cameras
+    bones = skeleton("h36m17").bones if gt.shape[0] == 17 else []
+    plt = _plt()
+    fig = plt.figure(figsize=(4 * (len(cams) + 1), 4))
+    ax = fig.add_subplot(1, len(cams) + 1, 1, projection="3d")
+    for pose, colour, lab in ((gt, "tab:green", "ground truth"), (pred, "tab:red", "prediction")):
+        for a, b in bones:
+            ax.plot(*pose[[a, b]].T, color=colour, lw=2)
+        ax.scatter(*pose.T, color=colour, s=8, label=lab)
+    centre, half = gt.mean(0), max(np.ptp(gt, axis=0).max() / 2, 1.0)
+    for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setlim(c - half, c + half)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{sequence} frame {frame}")
+    for v, cam in enumerate(cams):
+        a2 = fig.add_subplot(1, len(cams) + 1, v + 2)
+        for pose, colour in ((gt, "tab:green"), (pred, "tab:red")):
+            uv = project(cam, pose)
+            for a, b in bones:
+                a2.plot(*uv[[a, b]].T, color=colour, lw=1.5)
+            a2.scatter(*uv.T, color=colour, s=6)
+        w, h = cam.image_size if cam.image_size else (None, None)
+        if w:
+            a2.set_xlim(0, w)
+            a2.set_ylim(h, 0)
+        else:
+            a2.invert_yaxis()
+        a2.set_aspect("equal")
+        a2.set_title(f"view {v + 1}")
+    return _save(fig, out)
+
+
+def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe") -> list[Path]:
+    """Every figure the runs support into ``out_dir``; returns the files written (PNG and PDF each).
+
+    Per-action bars always; error vs interval when the runs hold two or more intervals; error vs window when a
+    run has a non-uniform window; a training curve per run with a training log; error over time of the first
+    sequence of each run with ``predictions.h5``.
+    """
+    runs = load_runs(run_dirs)
+    out_dir = Path(out_dir)
+    mkey = METRICS[metric][0]
+    files = plot_per_action(runs, out_dir / f"per_action_{metric.replace('-', '_')}", metric)
+    intervals = {r.get("interval") for r in runs if r.get("window") is None and r.value(mkey) is not None}
+    if len(intervals - {None}) >= 2:
+        files += plot_vs_interval(runs, out_dir / "vs_interval", metric)
+    if any(r.get("window") is not None for r in runs):
+        files += plot_vs_window(runs, out_dir / "vs_window", metric)
+    for r in runs:
+        safe = r.name.replace(os.sep, "_")
+        log = train_log_path(r)
+        if log is not None:
+            files += plot_training_curve(log, out_dir / f"train_{safe}", title=f"training: {r.label}")
+        if (r.path / "predictions.h5").is_file():
+            files += plot_error_over_time(r.path, out_dir / f"error_over_time_{safe}")
+    return files

@@ -1,0 +1,337 @@
+"""dwbench.report: tables from fake run folders, renderers, --paper deltas, refusals, figures, the CLI."""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dwbench.data.specs import action_short, actions
+from dwbench.errors import DwbenchError
+from dwbench.report import build_table, render, write_plots
+from dwbench.report.tables import paper_results
+
+ACTIONS = actions()
+
+
+def make_run(root, name, label, input_type, source, avg, *, interval=1, window=None, ablation=None,
+             dataset="h36m", split="test", missing=(), model=None):
+    """A run folder whose per-action MPJPE is avg + 0.5 * (index of the action) (except ``missing`` ones)."""
+    per_action = {a: avg + 0.5 * i for i, a in enumerate(ACTIONS) if a not in missing}
+    block = {"avg": float(np.mean(list(per_action.values()))), "per_action": per_action, "all": avg}
+    m = {"method": label.lower(), "label": label, "input": input_type.lower(), "input_type": input_type,
+         "interval": interval, "interval_ms": 20.0 * interval, "window": window, "source": source,
+         "dataset": dataset, "split": split, "ablation": ablation, "n_frames": 100,
+         "mpjpe_mm": block, "p_mpjpe_mm": {"avg": avg - 5.0, "per_action": {}, "all": avg - 5.0},
+         "pck150": {"avg": 90.0 - avg / 10}, "auc": {"avg": 50.0 - avg / 10},
+         "model": model or {"params": None, "flops_per_group": None, "latency_ms": None},
+         "schedule": {"kind": "interleaved", "n_views": 4}}
+    d = root / name
+    d.mkdir(parents=True)
+    (d / "metrics.json").write_text(json.dumps(m))
+    return d
+
+
+@pytest.fixture
+def runs(tmp_path):
+    return [
+        make_run(tmp_path, "dw_sb", "DenseWarper", "Sparse", "sb", 22.0),
+        make_run(tmp_path, "ada_sb", "Adafuse", "Full", "sb", 20.0, missing=("Walking",)),
+        make_run(tmp_path, "tri_gt", "Triangulate", "Sparse", "gt", 30.0),
+        make_run(tmp_path, "tri_syn", "Triangulate", "Sparse", "synthetic:sb-like", 40.0),
+        make_run(tmp_path, "tri_cpn", "Triangulate", "Sparse", "cpn", 35.0),
+    ]
+
+
+def _row(table, method, origin="run"):
+    return next(r for s in table.sections for r in s.rows if r.cells["method"] == method and r.origin == origin)
+
+
+def test_per_action_numbers_sections_and_bold(runs):
+    t = build_table(runs, "per-action", "mpjpe")
+    assert [s.title for s in t.sections] == ["2D = GT", "2D = CPN", "2D = SimpleBaseline",
+                                             "2D = synthetic (sb-like)"]
+    headers = [c.header for c in t.columns]
+    assert headers == ["Method", "Input type"] + [action_short(a) for a in ACTIONS] + ["Avg"]
+    for d in runs:
+        m = json.loads((d / "metrics.json").read_text())
+        section = next(s for s in t.sections if any(r.runs.get("avg") == d.name for r in s.rows))
+        row = next(r for r in section.rows if r.runs.get("avg") == d.name)
+        assert row.cells["avg"] == pytest.approx(m["mpjpe_mm"]["avg"])
+        for a in ACTIONS:
+            assert row.cells[a] == (pytest.approx(m["mpjpe_mm"]["per_action"][a])
+                                    if a in m["mpjpe_mm"]["per_action"] else None)
+    sb = next(s for s in t.sections if s.source == "sb")
+    best = t.best_cells(sb)
+    ada = [r.cells["method"] for r in sb.rows].index("Adafuse")
+    assert best["Directions"] == {ada} and best["avg"] == {ada}
+    assert "Walking" not in best  # only one row has a value there: nothing to compare
+    md = render(t, "markdown")
+    ada_line = next(line for line in md.splitlines() if line.startswith("| Adafuse |"))
+    cells = [c.strip() for c in ada_line.strip("|").split("|")]
+    assert cells[2] == "**20.0**"
+    assert cells[2 + ACTIONS.index("Walking")] == "–"
+    dw_line = next(line for line in md.splitlines() if line.startswith("| DenseWarper |"))
+    assert "**" not in dw_line  # DenseWarper is worse than Adafuse in every column of its section
+
+
+def test_other_metric_and_missing_metric(runs, tmp_path):
+    t = build_table(runs, "per-action", "p-mpjpe")
+    assert _row(t, "DenseWarper").cells["avg"] == pytest.approx(17.0)
+    with pytest.raises(DwbenchError, match="n_mpjpe_mm"):
+        build_table(runs, "per-action", "n-mpjpe")
+
+
+def test_tidy_csv_and_json_read_back_with_pandas(runs):
+    t = build_table(runs, "per-action", "mpjpe")
+    cols = ["run", "method", "input_type", "source", "interval", "window", "action", "metric", "value"]
+    df_csv = pd.read_csv(io.StringIO(render(t, "csv")))
+    df_json = pd.read_json(io.StringIO(render(t, "json")), orient="records")
+    for df in (df_csv, df_json):
+        assert set(cols) <= set(df.columns)
+        # 5 runs x (15 actions + Avg), minus the one missing action
+        assert len(df) == 5 * 16 - 1
+        v = df[(df.run == "dw_sb") & (df.action == "Eating")]["value"]
+        assert v.tolist() == [pytest.approx(23.0)]
+        assert set(df.metric) == {"mpjpe"}
+        assert df[df.run == "tri_syn"]["source"].unique().tolist() == ["synthetic:sb-like"]
+
+
+def test_refuses_mixed_dataset_or_split(tmp_path):
+    a = make_run(tmp_path, "a", "Triangulate", "Sparse", "gt", 30.0)
+    b = make_run(tmp_path, "b", "Triangulate", "Sparse", "gt", 30.0, split="train")
+    c = make_run(tmp_path, "c", "Triangulate", "Sparse", "gt", 30.0, dataset="3dhp")
+    with pytest.raises(DwbenchError, match="split"):
+        build_table([a, b], "per-action", "mpjpe")
+    with pytest.raises(DwbenchError, match="dataset"):
+        build_table([a, c], "per-action", "mpjpe")
+    with pytest.raises(DwbenchError, match="metrics.json"):
+        build_table([tmp_path], "per-action", "mpjpe")
+    with pytest.raises(DwbenchError, match="kind"):
+        build_table([a], "nonsense", "mpjpe")
+
+
+def test_paper_rows_and_delta(runs):
+    t = build_table(runs, "per-action", "mpjpe", paper=True)
+    assert t.columns[-1].key == "delta"
+    paper_dw = next(e for e in paper_results()["results"] if e["table"] == "main" and e["source"] == "sb"
+                    and e["method"] == "DenseWarper" and e["metric"] == "mpjpe")
+    dw = _row(t, "DenseWarper")
+    assert dw.cells["delta"] == pytest.approx(dw.cells["avg"] - paper_dw["avg"])
+    sb = next(s for s in t.sections if s.source == "sb")
+    pdw = next(r for r in sb.rows if r.cells["method"] == "DenseWarper (paper)")
+    assert pdw.cells["avg"] == pytest.approx(22.3)
+    assert [pdw.cells[a] for a in ACTIONS] == pytest.approx(paper_dw["per_action"])
+    assert _row(t, "Triangulate").cells.get("delta") is None  # Algebraic is Full in the paper: no match
+    # Paper rows only appear in the sections of their own source; none for synthetic sources.
+    syn = next(s for s in t.sections if s.source.startswith("synthetic"))
+    assert all(r.origin == "run" for r in syn.rows)
+    gt = next(s for s in t.sections if s.source == "gt")
+    assert "DenseWarper (paper)" in [r.cells["method"] for r in gt.rows]
+    # The paper's DenseWarper (SB) beats ours in the SB section: it, not ours, is bold.
+    assert sb.rows.index(pdw) in t.best_cells(sb)["Eating"]
+    df = pd.read_csv(io.StringIO(render(t, "csv")))
+    delta = df[df.metric == "mpjpe_delta"]
+    assert delta.set_index("run")["value"].to_dict() == pytest.approx({"dw_sb": dw.cells["delta"],
+                                                                       "ada_sb": _row(t, "Adafuse").cells["delta"]})
+
+
+def test_paper_yaml_transcribes_every_table():
+    res = paper_results()["results"]
+    assert {e["table"] for e in res} == {"main", "3dhp", "ablation", "interval", "nonuniform", "efficiency"}
+    for e in res:
+        assert "per_action" not in e or len(e["per_action"]) == 15
+    by = {(e["table"], e.get("source"), e["method"], e.get("input_type"), e.get("metric")): e for e in res
+          if e["table"] == "main"}
+    # Spot checks against specs/paper.md, and the per-action rows average to the printed avg.
+    assert by[("main", "cpn", "Sgraformer", "Full", "mpjpe")]["avg"] == 35.4
+    for key in [("main", "gt", "DenseWarper", "Sparse", "mpjpe"), ("main", "sb", "Adafuse", "Full", "mpjpe")]:
+        e = by[key]
+        assert np.mean(e["per_action"]) == pytest.approx(e["avg"], abs=0.06)
+    assert len(paper_results()["training"]) == 3
+
+
+def test_paper_md_numbers_all_in_yaml(shared_dir):
+    text = (shared_dir / "specs" / "paper.md").read_text()
+    results_part = text.split("## Results to reproduce")[1].split("Qualitative claims")[0]
+    printed = {float(x) for x in re.findall(r"(?<![\w.=])(\d+\.\d+)", results_part)}
+    yaml_numbers = set()
+    for e in paper_results()["results"]:
+        yaml_numbers |= {float(v) for k, v in e.items() if isinstance(v, float)}
+        yaml_numbers |= {float(v) for v in e.get("per_action", [])}
+    assert printed - yaml_numbers == set()
+
+
+def test_interval_nonuniform_ablation_efficiency_3dhp(tmp_path):
+    r = [make_run(tmp_path, "k1", "DenseWarper", "Sparse", "sb", 22.0),
+         make_run(tmp_path, "k6", "DenseWarper", "Sparse", "sb", 40.0, interval=6),
+         make_run(tmp_path, "x6", "DenseWarper", "Sparse", "sb", 27.0, window=6),
+         make_run(tmp_path, "none", "DenseWarper", "Sparse", "sb", 36.0, ablation="none",
+                  model={"params": 2e6, "flops_per_group": 3e9, "latency_ms": 12.5}),
+         make_run(tmp_path, "fusion", "DenseWarper", "Sparse", "sb", 31.0, ablation="fusion")]
+    t = build_table(r, "interval", "mpjpe", paper=True)
+    assert [c.header for c in t.columns[2:]] == ["1 (20 ms)", "6 (120 ms)", "12 (240 ms)"]
+    dw = _row(t, "DenseWarper")
+    assert dw.cells["k1"] == pytest.approx(np.mean([22.0 + 0.5 * i for i in range(15)]))
+    assert dw.runs == {"k1": "k1", "k6": "k6"}
+    delta = _row(t, "DenseWarper − paper", "delta")
+    assert delta.cells["k6"] == pytest.approx(dw.cells["k6"] - 39.92)
+    assert delta.cells["k12"] is None
+    assert "+" in render(t, "markdown").split("DenseWarper − paper")[1].splitlines()[0]
+
+    t = build_table(r, "nonuniform", "mpjpe")
+    assert [c.header for c in t.columns[2:]] == ["4 (20 ms)", "6 (40 ms)"]  # (x - M) frames, 20 ms each
+    assert _row(t, "DenseWarper").cells["x6"] == pytest.approx(27.0 + 3.5)
+
+    t = build_table(r, "ablation", "mpjpe", paper=True)
+    ours = [row for row in t.sections[0].rows if row.origin == "run"]
+    assert [(row.cells["fusion"], row.cells["warper"]) for row in ours] == [("✗", "✗"), ("✓", "✗")]
+    assert ours[0].cells["delta"] == pytest.approx(ours[0].cells["avg"] - 36.06)
+
+    t = build_table(r, "efficiency", "mpjpe")
+    row = next(row for row in t.sections[0].rows if row.runs.get("avg") == "none")
+    assert (row.cells["params_m"], row.cells["gflops"], row.cells["latency_ms"]) == (2.0, 3.0, 12.5)
+    assert row.cells["size_mb"] == pytest.approx(8.0)  # float32 weights
+
+    t = build_table(r, "3dhp", "mpjpe")
+    assert [c.header for c in t.columns[2:]] == ["MPJPE", "PCK", "AUC"]
+    best = t.best_cells(t.sections[0])
+    k1 = [row.runs.get("avg") for row in t.sections[0].rows].index("k1")
+    assert best["avg"] == {k1} and best["pck150"] == {k1}  # lower error, higher PCK
+
+    with pytest.raises(DwbenchError, match="ablation"):
+        build_table(r[:3], "ablation", "mpjpe")
+
+
+def test_duplicate_cell_in_interval_table_refused(tmp_path):
+    r = [make_run(tmp_path, "a", "DenseWarper", "Sparse", "sb", 22.0),
+         make_run(tmp_path, "b", "DenseWarper", "Sparse", "sb", 23.0)]
+    with pytest.raises(DwbenchError, match="both give"):
+        build_table(r, "interval", "mpjpe")
+
+
+# -- LaTeX ---------------------------------------------------------------------------------------
+
+def _check_latex_structure(tex: str, n_cols: int):
+    body = re.sub(r"\\[{}&%$#_]", "", tex)  # escaped specials are not structure
+    depth = 0
+    for ch in body:
+        depth += {"{": 1, "}": -1}.get(ch, 0)
+        assert depth >= 0
+    assert depth == 0
+    envs = re.findall(r"\\(begin|end)\{(\w+)\}", body)
+    stack = []
+    for kind, name in envs:
+        if kind == "begin":
+            stack.append(name)
+        else:
+            assert stack.pop() == name
+    assert not stack
+    for rule in (r"\toprule", r"\midrule", r"\bottomrule"):
+        assert rule in tex
+    tab = body.split(r"\begin{tabular}")[1].split(r"\end{tabular}")[0]
+    align = re.match(r"\{(\w+)\}", tab).group(1)
+    assert len(align) == n_cols
+    for line in tab.splitlines():
+        if line.rstrip().endswith(r"\\"):
+            spans = sum(int(n) - 1 for n in re.findall(r"\\multicolumn\{(\d+)\}", line))
+            assert line.count("&") + 1 + spans == n_cols, line
+
+
+@pytest.mark.parametrize("kind", ["per-action", "interval", "ablation"])
+def test_latex_structure(tmp_path, kind):
+    r = [make_run(tmp_path, "dw_sb", "Dense_Warper & co", "Sparse", "sb", 22.0, ablation="fusion"),
+         make_run(tmp_path, "dw6", "DenseWarper", "Sparse", "sb", 40.0, interval=6, ablation="full"),
+         make_run(tmp_path, "tri_gt", "Triangulate", "Sparse", "gt", 30.0, ablation="none")]
+    t = build_table(r, kind, "mpjpe", paper=True)
+    for standalone in (False, True):
+        tex = render(t, "latex", standalone=standalone)
+        _check_latex_structure(tex, len(t.columns))
+        assert r"Dense\_Warper \& co" in tex
+        assert (r"\documentclass" in tex) == standalone
+    tex = render(t, "latex")
+    if kind == "per-action":
+        assert r"\cmidrule(lr){3-17}" in tex and r"\multirow{2}{*}{Method}" in tex
+        assert r"\textbf{" in tex
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="no pdflatex on this machine")
+def test_latex_compiles(runs, tmp_path):
+    tex = tmp_path / "table.tex"
+    tex.write_text(render(build_table(runs, "per-action", "mpjpe", paper=True), "latex", standalone=True))
+    subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", tex.name], cwd=tmp_path,
+                   check=True, capture_output=True, timeout=120)
+    assert (tmp_path / "table.pdf").stat().st_size > 1000
+
+
+# -- figures -------------------------------------------------------------------------------------
+
+def _png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def test_write_plots(runs, tmp_path):
+    extra = [make_run(tmp_path, "k6", "DenseWarper", "Sparse", "sb", 40.0, interval=6),
+             make_run(tmp_path, "x6", "DenseWarper", "Sparse", "sb", 27.0, window=6)]
+    log = "\n".join(json.dumps({"step": s, "loss": 1.0 / (s + 1), **({"val_mpjpe_mm": 50 - s / 10} if s % 20 == 0
+                                                                     else {})}) for s in range(0, 100, 5))
+    (runs[0] / "train_log.jsonl").write_text(log + "\n")
+    files = write_plots(runs + extra, tmp_path / "figs")
+    names = {p.name for p in files}
+    assert {"per_action_mpjpe.png", "per_action_mpjpe.pdf", "vs_interval.png", "vs_window.png",
+            "train_dw_sb.png", "train_dw_sb.pdf"} <= names
+    for p in files:
+        assert p.stat().st_size > 1000
+        if p.suffix == ".png":
+            w, h = _png_size(p)
+            assert 300 < w < 6000 and 200 < h < 4000
+        else:
+            assert p.read_bytes()[:5] == b"%PDF-"
+
+
+def test_error_over_time_plot(tmp_path):
+    h5py = pytest.importorskip("h5py")
+    d = make_run(tmp_path, "run", "DenseWarper", "Sparse", "sb", 22.0)
+    rng = np.random.default_rng(0)
+    frames = np.arange(0, 40, 2)
+    gt = rng.normal(size=(frames.size, 17, 3)) * 200
+    with h5py.File(d / "predictions.h5", "w") as f:
+        g = f.create_group("sequences/S9/Walking_1")
+        g.attrs["n_frames"] = 40
+        g["frames"], g["gt3d"], g["pred3d"] = frames.astype(np.int32), gt, gt + rng.normal(size=gt.shape) * 20
+    caps = {"frame": list(range(40)), "view": [i % 4 for i in range(40)], "time_ms": [20.0 * i for i in range(40)],
+            "group": [i // 4 for i in range(40)]}
+    (d / "schedule.json").write_text(json.dumps({"40": {"kind": "interleaved", "captures": caps}}))
+    files = write_plots([d], tmp_path / "figs")
+    png = next(p for p in files if p.name == "error_over_time_run.png")
+    w, h = _png_size(png)
+    assert w > 600 and h > 400
+
+
+# -- CLI -----------------------------------------------------------------------------------------
+
+def test_cli_report(runs, tmp_path, capsys):
+    from dwbench.cli import main
+
+    out = tmp_path / "t.tex"
+    with pytest.raises(SystemExit) as e:
+        main(["report", *map(str, runs), "--paper", "--out", str(out), "--plots", str(tmp_path / "p")])
+    assert e.value.code == 0
+    assert out.read_text().startswith(r"\documentclass")  # .tex: LaTeX, standalone by default
+    assert (tmp_path / "p" / "per_action_mpjpe.png").is_file()
+    bad = make_run(tmp_path, "bad", "X", "Sparse", "gt", 1.0, split="train")
+    with pytest.raises(SystemExit) as e:
+        main(["report", str(runs[0]), str(bad), "--format", "csv"])
+    assert e.value.code == 2
+    assert "disagree on split" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["report", "--help"])
+    assert "Examples:" in capsys.readouterr().out.split("Options:")[-1]
