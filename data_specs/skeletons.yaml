@@ -31,3 +31,14 @@ mpi_inf_3dhp17:
 coco17:
   names: [nose, l_eye, r_eye, l_ear, r_ear, l_shoulder, r_shoulder, l_elbow, r_elbow, l_wrist, r_wrist,
           l_hip, r_hip, l_knee, r_knee, l_ankle, r_ankle]
+  # Approximate: COCO has no pelvis, spine, thorax or head-top joint. -1 = no counterpart, filled by
+  # interpolate_h36m17 (mean of the listed COCO joints) with the given confidence. The hip midpoint and the
+  # shoulder midpoint are close to H36M's pelvis and thorax (confidence 1); spine (mean of hips and shoulders)
+  # and head (mean of eyes and ears, below H36M's head joint) are rough (confidence 0, so confidence-weighted
+  # methods ignore them). neck_nose <- COCO nose.
+  to_h36m17: [-1, 12, 14, 16, 11, 13, 15, -1, -1, 0, -1, 5, 7, 9, 6, 8, 10]
+  interpolate_h36m17:
+    pelvis: {from: [11, 12], confidence: 1.0}
+    spine: {from: [5, 6, 11, 12], confidence: 0.0}
+    thorax: {from: [5, 6], confidence: 1.0}
+    head: {from: [1, 2, 3, 4], confidence: 0.0}

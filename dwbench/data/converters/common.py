@@ -1,0 +1,117 @@
+"""Small helpers shared by the converters: safe file loading, frame intersection, 2D sources."""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from functools import reduce
+from math import gcd
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import DwbenchError
+from ..sequence import Source2D
+from ..specs import joint_mapping, load_yaml, skeleton
+
+
+def load_npz(path: str | Path, allow_pickle: bool = False) -> dict:
+    """All arrays of an ``.npz`` file as a dict; unreadable/truncated files raise :class:`DwbenchError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise DwbenchError("file not found", path)
+    try:
+        with np.load(path, allow_pickle=allow_pickle) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, pickle.UnpicklingError) as e:
+        raise DwbenchError(f"cannot read npz file ({type(e).__name__}: {e})", path) from None
+
+
+def load_pickle(path: str | Path):
+    """Unpickle ``path`` (``latin1`` so Python-2 pickles of the releases load); errors -> DwbenchError."""
+    path = Path(path)
+    if not path.is_file():
+        raise DwbenchError("file not found", path)
+    try:
+        with open(path, "rb") as f:
+            return pickle.load(f, encoding="latin1")
+    except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, ValueError, IndexError) as e:
+        raise DwbenchError(f"cannot read pickle ({type(e).__name__}: {e})", path) from None
+
+
+def check_finite(arr: np.ndarray, what: str, path) -> np.ndarray:
+    """``arr`` as float64, or DwbenchError naming ``what`` if it has NaN/inf values or is not numeric."""
+    try:
+        a = np.asarray(arr, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DwbenchError(f"{what} is not a numeric array", path) from None
+    if not np.all(np.isfinite(a)):
+        raise DwbenchError(f"{what} has NaN or inf coordinates", path)
+    return a
+
+
+def select_subjects(available, subjects, path) -> list[str]:
+    """The requested ``subjects`` (all ``available`` if None), each checked to exist in the data."""
+    available = list(available)
+    if subjects is None:
+        return available
+    missing = [s for s in subjects if s not in available]
+    if missing:
+        raise DwbenchError(f"subject(s) {', '.join(missing)} not in the data (has: {', '.join(available)})", path)
+    return list(subjects)
+
+
+def longest_uniform_run(frames: np.ndarray) -> tuple[np.ndarray, int]:
+    """The longest run of ``frames`` (sorted unique ints (N,)) with a constant step, and that step.
+
+    The step is the gcd of all differences (the release's subsampling, e.g. 5 for mmpose's 10 fps files);
+    frames missing in the middle split the run, because a store's frames must be equally spaced.
+    """
+    frames = np.unique(np.asarray(frames, dtype=np.int64))
+    if frames.size <= 1:
+        return frames, 1
+    diffs = np.diff(frames)
+    step = int(reduce(gcd, diffs.tolist()))
+    breaks = np.flatnonzero(diffs != step)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks + 1, [frames.size]])
+    k = int(np.argmax(ends - starts))
+    return frames[starts[k]:ends[k]], step
+
+
+def to_h36m17_2d(kp: np.ndarray, layout: str, path) -> tuple[np.ndarray, np.ndarray]:
+    """2D keypoints (*, J, 2) px in ``layout`` -> ((*, 17, 2) px in h36m17 order, (*, 17) confidence).
+
+    Layouts with a ``to_h36m17`` list in ``data_specs/skeletons.yaml`` are mapped by index; entries ``-1``
+    are joints without a counterpart, which the layout's ``interpolate_h36m17`` table fills with the mean
+    of listed source joints at a given confidence (e.g. COCO has no pelvis: mean of the two hips).
+    """
+    kp = check_finite(kp, "2D keypoints", path)
+    if layout == "h36m17":
+        if kp.shape[-2] != 17:
+            raise DwbenchError(f"2D keypoints have {kp.shape[-2]} joints, layout h36m17 has 17", path)
+        return kp, np.ones(kp.shape[:-1])
+    n_src = len(skeleton(layout).names)
+    if kp.shape[-2] != n_src:
+        raise DwbenchError(f"2D keypoints have {kp.shape[-2]} joints, layout {layout} has {n_src}", path)
+    mapping = joint_mapping(layout)
+    interp = load_yaml("skeletons.yaml")[layout].get("interpolate_h36m17", {})
+    out = np.zeros(kp.shape[:-2] + (17, 2))
+    conf = np.ones(kp.shape[:-2] + (17,))
+    for j, src in enumerate(mapping):
+        if src >= 0:
+            out[..., j, :] = kp[..., src, :]
+            continue
+        rule = interp.get(skeleton("h36m17").names[j])
+        if rule is None:
+            conf[..., j] = 0.0
+            continue
+        out[..., j, :] = kp[..., rule["from"], :].mean(axis=-2)
+        conf[..., j] = float(rule["confidence"])
+    return out, conf
+
+
+def make_source(kp: np.ndarray, conf: np.ndarray, **attrs) -> Source2D:
+    """A :class:`Source2D` from keypoints (V, T, 17, 2) px and confidence (V, T, 17)."""
+    return Source2D(keypoints=np.asarray(kp, dtype=np.float32),
+                    confidence=np.clip(np.asarray(conf, dtype=np.float32), 0.0, 1.0), attrs=dict(attrs))
