@@ -1,0 +1,58 @@
+"""The method contract: what ``dwbench run`` calls (HACKING.md, "Methods")."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import DwbenchError
+
+# The paper's label of each input regime.
+INPUT_TYPES = {"full": "Full", "sparse": "Sparse", "sync": "Interp"}
+
+
+class Method:
+    """A 3D pose method: from a sequence's 2D observations under a schedule to one pose per output frame.
+
+    Subclasses set ``label`` (the name in tables), ``inputs`` (the ``--input`` regimes they support), ``learned``
+    (needs a ``checkpoint`` option) and ``defaults`` (every option they accept with its default value), and
+    implement :meth:`predict`.
+    """
+
+    name: ClassVar[str] = ""
+    label: ClassVar[str] = ""
+    learned: ClassVar[bool] = False
+    inputs: ClassVar[tuple[str, ...]] = ()
+    defaults: ClassVar[dict[str, Any]] = {}
+
+    def __init__(self, **options: Any):
+        given = {k: v for k, v in options.items() if v is not None}
+        known = dict(self.defaults)
+        if self.learned:
+            known.setdefault("checkpoint", None)
+        unknown = sorted(set(given) - set(known))
+        if unknown:
+            accepted = ", ".join(sorted(known)) or "none"
+            raise DwbenchError(f"method {self.name!r} has no option {unknown[0]!r} (accepted: {accepted})")
+        self.options: dict[str, Any] = {**known, **given}
+        if self.learned and self.options.get("checkpoint") is None:
+            raise DwbenchError(f"method {self.name!r} is learned: give --checkpoint (from `dwbench train`)")
+
+    def predict(self, seq, source: str, schedule) -> np.ndarray:
+        """Poses (N_out, J, 3), mm, world frame, one per ``schedule.output_frames``.
+
+        Args:
+            seq: a :class:`dwbench.data.store.Sequence` (reader).
+            source: the 2D source name in the store (``"gt"``, ``"cpn"``, ...).
+            schedule: the :class:`dwbench.schedule.Schedule` of this sequence.
+        """
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        """What goes into ``metrics.json["model"]``: size and cost (``None`` where not applicable)."""
+        return {"params": None, "flops_per_group": None, "latency_ms": None, "options": dict(self.options)}
+
+    def input_type(self, input: str) -> str:
+        """The paper's label of this method under ``input`` (``Full``, ``Sparse``, ``Interp``, ``Single``)."""
+        return INPUT_TYPES.get(input, input)

@@ -1,0 +1,232 @@
+"""``dwbench run``: one method on one store under one input regime, scored, written as a run folder.
+
+The run folder (HACKING.md, "Run folder") is written into a hidden temporary folder beside ``out`` and renamed
+onto ``out`` at the end, so ``out`` is either a complete run or absent.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from . import metrics
+from .data.store import open_store
+from .errors import DwbenchError
+from .methods import Method, get_method
+from .provenance import provenance
+from .schedule import Schedule, make_schedule
+
+INPUTS = ("full", "sparse", "sync")
+# metrics.json key -> per-frame metric; all root-relative ones use the store's root joint.
+METRIC_KEYS = ("mpjpe_mm", "mpjpe_abs_mm", "p_mpjpe_mm", "n_mpjpe_mm", "mpjve_mm", "pck150", "auc")
+
+
+def schedule_kind(input: str, window: int | None) -> str:
+    """The schedule kind of an ``--input`` regime: full -> full, sparse -> interleaved (nonuniform with a
+    window), sync -> sync."""
+    if input not in INPUTS:
+        raise DwbenchError(f"unknown input {input!r} (known: {', '.join(INPUTS)})")
+    if window is not None and input != "sparse":
+        raise DwbenchError(f"--window applies to --input sparse only, not {input!r}")
+    return {"full": "full", "sync": "sync"}.get(input, "interleaved" if window is None else "nonuniform")
+
+
+def frame_metrics(pred: np.ndarray, gt: np.ndarray, frames: np.ndarray, root: int = 0) -> dict[str, np.ndarray]:
+    """Every per-frame metric of one sequence's outputs.
+
+    Args:
+        pred, gt: (N, J, 3) mm, world frame, at output frames ``frames`` (N,) (increasing).
+        root: root joint index.
+    Returns:
+        ``{key: (N,)}`` for the keys of :data:`METRIC_KEYS`; ``mpjve_mm`` is NaN at the first output (entry i is the
+        velocity error between outputs i-1 and i).
+    """
+    vel = np.full(pred.shape[0], np.nan)
+    if pred.shape[0] > 1:
+        vel[1:] = metrics.mpjve(pred, gt, frames)
+    return {"mpjpe_mm": metrics.mpjpe_root_relative(pred, gt, root), "mpjpe_abs_mm": metrics.mpjpe(pred, gt),
+            "p_mpjpe_mm": metrics.p_mpjpe(pred, gt), "n_mpjpe_mm": metrics.n_mpjpe(pred, gt, root),
+            "mpjve_mm": vel, "pck150": metrics.pck(pred, gt, 150.0, root), "auc": metrics.auc(pred, gt, root=root)}
+
+
+def scored_mask(schedule: Schedule, eval_stride: int) -> np.ndarray:
+    """(N_out,) bool: the output frames that are scored, those of every ``eval_stride``-th group."""
+    return schedule.output_groups % eval_stride == 0
+
+
+def _check_out(out: Path) -> Path:
+    """The temporary folder beside ``out``; raises when ``out`` cannot be created."""
+    parent = out.parent
+    if not parent.is_dir():
+        raise DwbenchError("output folder's parent does not exist", parent)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise DwbenchError("already exists and is not empty; remove it or choose another --out", out)
+    tmp = parent / f".{out.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        tmp.mkdir()
+    except OSError as e:
+        raise DwbenchError(f"cannot write the run folder: {e.strerror}", parent) from None
+    return tmp
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return None
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                    console=Console(stderr=True), transient=True)
+
+
+def run(store_path: str | os.PathLike, method: str | Method, *, input: str = "full", interval: int = 1,
+        window: int | None = None, source: str = "gt", split: str = "test", out: str | os.PathLike,
+        eval_stride: int = 1, seed: int = 0, output: str = "capture", jitter_ms: float = 0.0, drop: float = 0.0,
+        options: dict[str, Any] | None = None, progress: bool = False) -> dict[str, Any]:
+    """Run ``method`` on every sequence of ``split`` and write the run folder ``out``.
+
+    Args:
+        store_path: the store (``dwbench prepare``).
+        method: a registered method name (built with ``options``) or a :class:`Method` instance.
+        input: ``full``, ``sparse`` or ``sync`` (:func:`schedule_kind`).
+        interval: K, frames between capture slots; window: X for nonuniform sparse input.
+        source: the 2D source of the store; split: ``train``/``test``/``other``.
+        out: the run folder to create (its parent must exist; it must not exist or be empty).
+        eval_stride: score the outputs of every N-th group only (recorded).
+        seed, output, jitter_ms, drop: schedule parameters (:func:`dwbench.schedule.make_schedule`).
+        options: method options (``fill``, ``checkpoint``, ...).
+        progress: show a progress bar over sequences on stderr.
+
+    Returns:
+        the metrics dict written to ``out/metrics.json``.
+    """
+    out = Path(out)
+    if int(interval) != interval or interval < 1:
+        raise DwbenchError(f"--interval must be a whole number of frames >= 1, got {interval}")
+    if int(eval_stride) != eval_stride or eval_stride < 1:
+        raise DwbenchError(f"--eval-stride must be >= 1, got {eval_stride}")
+    kind = schedule_kind(input, window)
+    options = dict(options or {})
+    m = method if isinstance(method, Method) else get_method(method, **options)
+    if input not in m.inputs:
+        raise DwbenchError(f"method {m.name!r} does not support --input {input} (supports: {', '.join(m.inputs)})")
+    store = open_store(store_path)
+    try:
+        names = store.sequence_names(split=split)
+        if not names:
+            raise DwbenchError(f"no sequence in split {split!r}", store.path)
+        # Fail on impossible schedule parameters before creating anything.
+        make_schedule(kind, store.sequence(names[0]).n_frames, store.n_views, interval=interval, window=window,
+                      seed=seed, fps=store.fps, jitter_ms=jitter_ms, drop=drop, output=output)
+        tmp = _check_out(out)
+        try:
+            result = _run_into(tmp, store, names, m, kind, input=input, interval=interval, window=window,
+                               source=source, split=split, eval_stride=eval_stride, seed=seed, output=output,
+                               jitter_ms=jitter_ms, drop=drop, options=options, progress=progress)
+            if out.is_dir():
+                out.rmdir()  # empty (checked above): rename needs the name free
+            os.rename(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    finally:
+        store.close()
+    return result
+
+
+def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval, window, source, split, eval_stride,
+              seed, output, jitter_ms, drop, options, progress) -> dict[str, Any]:
+    schedules: dict[int, Schedule] = {}
+    per_frame: dict[str, list[np.ndarray]] = {k: [] for k in METRIC_KEYS}
+    actions: list[np.ndarray] = []
+    per_sequence: dict[str, float] = {}
+    config = {"method": m.name, "options": {k: str(v) for k, v in options.items()}, "input": input,
+              "interval": interval, "window": window, "source": source, "split": split, "eval_stride": eval_stride,
+              "seed": seed, "output": output, "jitter_ms": jitter_ms, "drop": drop}
+    prov = provenance(config=config, seed=seed, inputs=[store.path])
+    bar = _progress(progress)
+    with h5py.File(tmp / "predictions.h5", "w") as f:
+        f.attrs["method"] = m.name
+        f.attrs["provenance"] = json.dumps(prov, sort_keys=True, default=str)
+        task = bar.add_task(f"{m.name} {input}", total=len(names)) if bar else None
+        if bar:
+            bar.start()
+        try:
+            for name in names:
+                seq = store.sequence(name)
+                if seq.n_frames not in schedules:
+                    schedules[seq.n_frames] = make_schedule(kind, seq.n_frames, store.n_views, interval=interval,
+                                                            window=window, seed=seed, fps=store.fps,
+                                                            jitter_ms=jitter_ms, drop=drop, output=output)
+                sched = schedules[seq.n_frames]
+                gt = np.asarray(seq.gt3d, dtype=np.float32)[sched.output_frames]
+                pred = np.asarray(m.predict(seq, source, sched))
+                if pred.shape != gt.shape:
+                    raise DwbenchError(f"method {m.name!r} returned poses of shape {pred.shape} for {name}; "
+                                       f"expected {gt.shape} (N_out, J, 3)")
+                if not np.all(np.isfinite(pred)):
+                    raise DwbenchError(f"method {m.name!r} returned NaN or inf poses for {name} (too few views "
+                                       f"captured for any estimate?)")
+                # Scored from the float32 that is written, so predictions.h5 reproduces metrics.json exactly.
+                pred = pred.astype(np.float32)
+                scored = scored_mask(sched, eval_stride)
+                g = f.create_group(f"sequences/{name}")
+                g.attrs.update(subject=seq.subject, action=seq.action, n_frames=seq.n_frames)
+                g.create_dataset("frames", data=sched.output_frames.astype(np.int32))
+                g.create_dataset("pred3d", data=pred)
+                g.create_dataset("gt3d", data=gt)
+                g.create_dataset("scored", data=scored)
+                fm = frame_metrics(pred.astype(np.float64), gt.astype(np.float64), sched.output_frames,
+                                   store.root_joint)
+                for k in METRIC_KEYS:
+                    per_frame[k].append(fm[k][scored])
+                actions.append(np.full(int(scored.sum()), seq.action, dtype=object))
+                per_sequence[name] = float(fm["mpjpe_mm"][scored].mean()) if scored.any() else float("nan")
+                if bar:
+                    bar.advance(task)
+        finally:
+            if bar:
+                bar.stop()
+
+    all_actions = np.concatenate(actions)
+    if all_actions.size == 0:
+        raise DwbenchError(f"no output frame was scored (eval stride {eval_stride})")
+    result: dict[str, Any] = {
+        "method": m.name, "label": m.label or m.name, "input": input, "input_type": m.input_type(input),
+        "interval": interval, "interval_ms": interval * 1000.0 / store.fps, "window": window, "source": source,
+        "dataset": store.dataset, "split": split, "store": str(store.path), "eval_stride": eval_stride,
+        "ablation": options.get("ablation"), "n_frames": int(all_actions.size), "n_sequences": len(names)}
+    for k in METRIC_KEYS:
+        values = np.concatenate(per_frame[k])
+        ok = np.isfinite(values)  # mpjve has no value at each sequence's first output
+        result[k] = metrics.aggregate_per_action(values[ok], all_actions[ok]) if ok.any() else None
+    sched0 = next(iter(schedules.values())).params()
+    sched0.pop("n_frames")
+    result.update(model=m.describe(), schedule=sched0, per_sequence_mpjpe_mm=per_sequence, provenance=prov)
+    (tmp / "schedule.json").write_text(json.dumps({str(n): s.to_dict() for n, s in sorted(schedules.items())}))
+    (tmp / "metrics.json").write_text(json.dumps(result, indent=2, default=str) + "\n")
+    return result
+
+
+def method_options(pairs: list[str] | tuple[str, ...] = (), **named: Any) -> dict[str, Any]:
+    """Method options from ``--option KEY=VALUE`` strings (values parsed as YAML scalars: ``true``, ``3``,
+    ``0.5``, text) plus the named options that are not ``None`` (``fill``, ``checkpoint``)."""
+    import yaml
+
+    opts: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise DwbenchError(f"--option needs KEY=VALUE, got {pair!r}")
+        try:
+            opts[key.strip().replace("-", "_")] = yaml.safe_load(value) if value.strip() else ""
+        except yaml.YAMLError:
+            opts[key.strip().replace("-", "_")] = value
+    opts.update({k: v for k, v in named.items() if v is not None})
+    return opts
