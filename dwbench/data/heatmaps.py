@@ -1,0 +1,192 @@
+"""Gaussian joint heatmaps: crops, two-mode render parameters, a separable renderer and a decoder.
+
+A heatmap of joint j in view v at frame t is the sum of (at most) two isotropic Gaussian modes in heatmap
+pixels (pixel centres at integers, ``u`` right, ``v`` down)::
+
+    H(u, v) = sum_m  amp_m * exp(-((u - x_m)^2 + (v - y_m)^2) / (2 sigma_m^2))
+
+A mode is ``[x, y, sigma, amp]``. The modes live in the *original image* as ``[x_px, y_px, sigma_scale, amp]``
+(:attr:`dwbench.data.sequence.Source2D.modes`) and are mapped to heatmap pixels through the crop affine
+(:func:`heatmap_params`). Unlike the official DenseWarper / SimpleBaseline target generator, which rounds the
+centre to the nearest heatmap pixel (``int(x / 4 + 0.5)``) and cuts the Gaussian at 3 sigma, the centre here is
+sub-pixel and the Gaussian is not truncated, so :func:`decode_heatmaps` recovers sub-pixel centres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DwbenchError
+from ..geometry.camera import apply_affine, crop_affine
+
+
+def default_sigma(heatmap_size: int) -> float:
+    """Base Gaussian sigma in heatmap px: 2 at 64 px, 3 at 96 px (SimpleBaseline / DenseWarper), i.e. size / 32."""
+    return float(heatmap_size) / 32.0
+
+
+def crop_boxes(keypoints: np.ndarray, padding: float = 1.25, min_side_px: float = 16.0
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Square crop box around each pose's 2D joints.
+
+    Args:
+        keypoints: (*, J, 2) px in the original image (e.g. (V, T, J, 2)).
+        padding: side = ``padding * max(width, height)`` of the joints' bounding box.
+        min_side_px: lower bound of the side, so that a degenerate pose (all joints at one point) still has a
+            finite crop.
+
+    Returns:
+        centres (*, 2) px (the bounding box centre) and sides (*,) px.
+    """
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.ndim < 2 or kp.shape[-1] != 2:
+        raise DwbenchError(f"crop_boxes: keypoints must be (*, J, 2), got {kp.shape}")
+    lo, hi = kp.min(axis=-2), kp.max(axis=-2)
+    centres = (lo + hi) / 2.0
+    sides = np.maximum(padding * (hi - lo).max(axis=-1), min_side_px)
+    return centres, sides
+
+
+def heatmap_affines(centres: np.ndarray, sides: np.ndarray, heatmap_size: int) -> np.ndarray:
+    """Image px -> heatmap px affines (*, 2, 3) of square boxes (centres (*, 2) px, sides (*,) px)."""
+    return crop_affine(centres, sides, heatmap_size)
+
+
+def gt_modes(keypoints: np.ndarray) -> np.ndarray:
+    """One clean mode per joint: keypoints (*, J, 2) px -> modes (*, J, 2, 4) ``[x, y, 1, 1]`` and an empty
+    second mode ``[x, y, 1, 0]``."""
+    kp = np.asarray(keypoints, dtype=np.float32)
+    modes = np.ones(kp.shape[:-1] + (2, 4), dtype=np.float32)
+    modes[..., :, :2] = kp[..., None, :]
+    modes[..., 1, 3] = 0.0
+    return modes
+
+
+def heatmap_params(modes: np.ndarray, affine: np.ndarray, sigma: float) -> np.ndarray:
+    """Modes in the image -> render parameters in heatmap px.
+
+    Args:
+        modes: (*, J, 2, 4) ``[x_px, y_px, sigma_scale, amp]`` in the original image.
+        affine: (*, 2, 3) image px -> heatmap px of each crop (broadcast over J and the modes).
+        sigma: base sigma in heatmap px (:func:`default_sigma`).
+
+    Returns:
+        (*, J, 2, 4) float32 ``[x, y, sigma, amp]`` in heatmap px with ``sigma = sigma * sigma_scale``.
+    """
+    modes = np.asarray(modes, dtype=np.float64)
+    if modes.ndim < 3 or modes.shape[-2:] != (2, 4):
+        raise DwbenchError(f"heatmap_params: modes must be (*, J, 2, 4), got {modes.shape}")
+    affine = np.asarray(affine, dtype=np.float64)
+    lead = modes.shape[:-3]
+    J = modes.shape[-3]
+    xy = apply_affine(affine, modes[..., :2].reshape(lead + (J * 2, 2))).reshape(lead + (J, 2, 2))
+    out = np.empty(modes.shape, dtype=np.float32)
+    out[..., :2] = xy
+    out[..., 2] = sigma * modes[..., 2]
+    out[..., 3] = modes[..., 3]
+    return out
+
+
+def _axis_gaussians(centre: np.ndarray, sigma: np.ndarray, size: int) -> np.ndarray:
+    """(*,) centres and sigmas -> (*, size) float32 ``exp(-(k - centre)^2 / (2 sigma^2))``, k = 0..size-1."""
+    k = np.arange(size, dtype=np.float32)
+    d = k - centre[..., None]
+    return np.exp(d * d * (-0.5 / (sigma[..., None] * sigma[..., None])))
+
+
+def render_heatmaps(params: np.ndarray, size: int) -> np.ndarray:
+    """Render two-mode Gaussian heatmaps, separably (an outer product of two 1-D Gaussians per mode).
+
+    Args:
+        params: (*, J, 2, 4) ``[x, y, sigma, amp]`` in heatmap px (sigma > 0).
+        size: H = W in px.
+
+    Returns:
+        (*, J, size, size) float32. Deterministic elementwise arithmetic (no BLAS), so the same parameters give
+        the same bits whatever the batch shape: the ``params`` store mode relies on it.
+    """
+    p = np.asarray(params, dtype=np.float32)
+    if p.ndim < 3 or p.shape[-2:] != (2, 4):
+        raise DwbenchError(f"render_heatmaps: params must be (*, J, 2, 4), got {p.shape}")
+    sig = np.maximum(p[..., 2], np.float32(1e-3))
+    gx = _axis_gaussians(p[..., 0], sig, size)          # (*, J, 2, W)
+    gy = _axis_gaussians(p[..., 1], sig, size)          # (*, J, 2, H)
+    gy *= p[..., 3, None]                               # amplitude on the short axis: W times fewer multiplies
+    out = gy[..., 0, :, None] * gx[..., 0, None, :]
+    # Skipping an all-zero second mode is exact: x + 0 * finite == x for the non-negative maps here.
+    if np.any(p[..., 1, 3] != 0):
+        out += gy[..., 1, :, None] * gx[..., 1, None, :]
+    return out
+
+
+def to_float16(hm: np.ndarray) -> np.ndarray:
+    """Cast heatmaps (any shape) to float16, round to nearest even (the same bits as ``astype(np.float16)``).
+
+    Goes through torch because numpy's float16 cast has no vectorised path on these machines (~200x slower
+    measured), and it dominates writing dense stores otherwise.
+    """
+    import torch  # imported here: the reader of a params store should not pay torch's import on open
+
+    x = torch.from_numpy(np.ascontiguousarray(hm, dtype=np.float32))
+    n = torch.get_num_threads()
+    if n == 1:
+        return x.to(torch.float16).numpy()
+    # One thread: a memory-bound cast gains nothing from a second core, and on a busy machine torch's thread
+    # pool made it ~4x slower (measured).
+    torch.set_num_threads(1)
+    try:
+        return x.to(torch.float16).numpy()
+    finally:
+        torch.set_num_threads(n)
+
+
+def render_heatmaps_reference(params: np.ndarray, size: int) -> np.ndarray:
+    """Straightforward full-grid version of :func:`render_heatmaps` (float64 maths, float32 out), for tests and
+    the benchmark. params (*, J, 2, 4) heatmap px -> (*, J, size, size)."""
+    p = np.asarray(params, dtype=np.float64)
+    v, u = np.meshgrid(np.arange(size, dtype=np.float64), np.arange(size, dtype=np.float64), indexing="ij")
+    out = np.zeros(p.shape[:-2] + (size, size))
+    for m in range(2):
+        x, y, s, a = (p[..., m, i][..., None, None] for i in range(4))
+        s = np.maximum(s, 1e-3)
+        out += a * np.exp(-((u - x) ** 2 + (v - y) ** 2) / (2 * s ** 2))
+    return out.astype(np.float32)
+
+
+def decode_heatmaps(hm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Argmax of each heatmap with sub-pixel refinement.
+
+    Refinement: along each axis a parabola through the *logarithm* of the maximum and its two neighbours,
+    which is exact for a Gaussian (``log`` of a Gaussian is a parabola), clamped to +-0.5 px. Where a neighbour
+    is not positive (a float16 map that underflowed, a flat map) or the maximum lies on the border, that axis
+    keeps the integer argmax.
+
+    Args:
+        hm: (*, J, H, W) heatmaps.
+
+    Returns:
+        coords (*, J, 2) float32 ``(x, y)`` heatmap px, and maxval (*, J) float32 (the maximum pixel value).
+    """
+    hm = np.asarray(hm, dtype=np.float32)
+    if hm.ndim < 3:
+        raise DwbenchError(f"decode_heatmaps: heatmaps must be (*, J, H, W), got {hm.shape}")
+    H, W = hm.shape[-2:]
+    flat = hm.reshape(hm.shape[:-2] + (H * W,))
+    idx = flat.argmax(axis=-1)
+    maxval = np.take_along_axis(flat, idx[..., None], axis=-1)[..., 0]
+    iy, ix = np.divmod(idx, W)
+
+    def offset(c: np.ndarray, n: int, step: int) -> np.ndarray:
+        inside = (c > 0) & (c < n - 1)
+        lo = np.take_along_axis(flat, np.where(inside, idx - step, idx)[..., None], axis=-1)[..., 0]
+        hi = np.take_along_axis(flat, np.where(inside, idx + step, idx)[..., None], axis=-1)[..., 0]
+        ok = inside & (lo > 0) & (hi > 0) & (maxval > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            l0, l1, l2 = np.log(np.where(ok, lo, 1.0)), np.log(np.where(ok, maxval, 1.0)), np.log(np.where(ok, hi, 1.0))
+            denom = l0 - 2 * l1 + l2
+            off = np.where(ok & (denom < 0), 0.5 * (l0 - l2) / np.where(denom < 0, denom, -1.0), 0.0)
+        return np.clip(off, -0.5, 0.5)
+
+    x = ix + offset(ix, W, 1)
+    y = iy + offset(iy, H, W)
+    return np.stack([x, y], axis=-1).astype(np.float32), maxval.astype(np.float32)

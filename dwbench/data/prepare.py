@@ -1,0 +1,221 @@
+"""The prepare pipeline: SequenceData -> 2D sources -> crops and heatmaps -> a store.
+
+Every ``dwbench prepare ...`` command ends in :func:`build_store`. Crops are square boxes around the *ground-truth*
+2D joints of each view and frame (padding 1.25), shared by every source of that view and frame, like the official
+DenseWarper code (crops from GT boxes); a detector's own heatmaps keep their own affine.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from ..errors import DwbenchError
+from ..geometry.camera import project
+from ..provenance import config_hash, provenance
+from . import specs
+from .heatmaps import crop_boxes, default_sigma, gt_modes, heatmap_affines, heatmap_params
+from .sequence import SequenceData, Source2D
+from .store import HEATMAP_MODES, SCHEMA_VERSION, SourceHeatmaps, StoreWriter
+
+
+def gt_keypoints(seq: SequenceData) -> np.ndarray:
+    """Projection of ``seq.gt3d`` (T, J, 3) world mm through each camera with its distortion -> (V, T, J, 2) px."""
+    return np.stack([project(cam, seq.gt3d) for cam in seq.cameras]).astype(np.float32)
+
+
+def parse_source(spec: str) -> tuple[str, str, dict]:
+    """Split a source spec into (store name, kind, options).
+
+    ``"gt"`` -> ``("gt", "gt", {})``; ``"synthetic:sb-like,seed=3"`` -> ``("synthetic:sb-like,seed=3",
+    "synthetic", {"profile": "sb-like", "seed": 3})``; anything else is a source a converter read (``"cpn"``).
+    """
+    spec = spec.strip().replace(" ", "")
+    if not spec:
+        raise DwbenchError("empty 2D source name")
+    if spec == "gt":
+        return spec, "gt", {}
+    if spec.startswith("synthetic:"):
+        profile, *opts = spec[len("synthetic:"):].split(",")
+        options: dict = {"profile": profile}
+        for o in opts:
+            key, _, value = o.partition("=")
+            if key != "seed" or not value.lstrip("-").isdigit():
+                raise DwbenchError(f"source {spec!r}: the only option is seed=N, got {o!r}")
+            options["seed"] = int(value)
+        if not profile:
+            raise DwbenchError(f"source {spec!r}: name a profile, e.g. synthetic:sb-like")
+        return spec, "synthetic", options
+    return spec, "given", {}
+
+
+def make_source(seq: SequenceData, spec: str, gt2d: np.ndarray, seed: int) -> Source2D:
+    """The 2D source ``spec`` of ``seq`` (see :func:`parse_source`); ``gt2d`` (V, T, J, 2) px."""
+    name, kind, opts = parse_source(spec)
+    if kind == "gt":
+        return Source2D(keypoints=gt2d, confidence=np.ones(gt2d.shape[:-1], np.float32), attrs={"kind": "gt"})
+    if kind == "synthetic":
+        try:
+            from .synthetic import synthesize
+        except ImportError:
+            raise DwbenchError(f"source {spec!r}: synthetic 2D sources are not available in this build "
+                               f"(dwbench.data.synthetic is missing)") from None
+        src = synthesize(gt2d, seq.cameras, opts["profile"], seed=opts.get("seed", seed), key=seq.name,
+                         fps=seq.fps, gt3d=seq.gt3d)
+        src.attrs = {"kind": "synthetic", "profile": opts["profile"], "seed": opts.get("seed", seed),
+                     **(src.attrs or {})}
+        return src
+    if name not in seq.sources:
+        raise DwbenchError(f"{seq.name}: unknown 2D source {spec!r}: use gt, synthetic:PROFILE[,seed=N] or one "
+                           f"the dataset provides ({', '.join(sorted(seq.sources)) or 'none'})")
+    return seq.sources[name]
+
+
+def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, crop_size: int,
+                    sigma: float) -> SourceHeatmaps | None:
+    """Heatmap description of one source: modes -> params in heatmap px through the crop ``affine`` (V, T, 2, 3)."""
+    if mode == "none":
+        return SourceHeatmaps(mode="none", size=size, crop_size=crop_size, affine=affine)
+    if src.heatmaps is not None:
+        if src.heatmap_affine is None:
+            raise DwbenchError("a source with its own heatmaps must give their heatmap_affine")
+        hm = np.asarray(src.heatmaps)
+        return SourceHeatmaps(mode="dense", size=int(hm.shape[-1]), crop_size=crop_size,
+                              affine=np.asarray(src.heatmap_affine), dense=hm)
+    modes = gt_modes(src.keypoints) if src.modes is None else np.asarray(src.modes, dtype=np.float32)
+    return SourceHeatmaps(mode=mode, size=size, crop_size=crop_size, affine=affine,
+                          params=heatmap_params(modes, affine, sigma))
+
+
+def _progress(quiet: bool):
+    from rich.progress import (BarColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+    from rich.text import Text
+
+    class FrameViewRate(ProgressColumn):
+        def render(self, task):
+            fv = task.fields.get("frame_views", 0)
+            el = task.elapsed or 0.0
+            return Text(f"{fv / el:,.0f} frame-views/s" if el > 0 else "")
+
+    return Progress(TextColumn("[bold]{task.description}[/]"), BarColumn(bar_width=20),
+                    TextColumn("{task.completed}/{task.total} seq"), FrameViewRate(), TimeElapsedColumn(),
+                    TextColumn("ETA"), TimeRemainingColumn(), disable=quiet, transient=False)
+
+
+def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, dataset: str, sources: list[str],
+                heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None,
+                seed: int = 0, config: dict | None = None, inputs: Iterable[str | os.PathLike] = (),
+                quiet: bool = False, total: int | None = None) -> Path:
+    """Write the store ``out`` from ``sequences`` (crash-safe and resumable, see :class:`StoreWriter`).
+
+    Args:
+        sequences: what a converter yields (ground truth, cameras, optional detector sources).
+        out: store path.
+        dataset: the ``dataset`` attribute (``sample``, ``motion``, ``h36m``...).
+        sources: 2D source specs (:func:`parse_source`), e.g. ``["gt", "synthetic:sb-like"]``.
+        heatmaps: ``none``, ``dense`` or ``params``.
+        heatmap_size: H = W px; crop_size: the image crop side px they stand for (metadata).
+        sigma: base Gaussian sigma in heatmap px (default :func:`dwbench.data.heatmaps.default_sigma`).
+        seed: default seed of synthetic sources.
+        config: the command's options, recorded in the provenance and the part key.
+        inputs: input files, hashed into the provenance (so changed inputs never reuse old parts).
+        quiet: hide the progress bar.
+        total: number of sequences, for the progress bar's ETA (optional).
+
+    Returns:
+        the store path.
+    """
+    if heatmaps not in HEATMAP_MODES:
+        raise DwbenchError(f"unknown heatmap mode {heatmaps!r} (known: {', '.join(HEATMAP_MODES)})")
+    if not sources:
+        raise DwbenchError("no 2D source requested (use --source gt)")
+    names = [parse_source(s)[0] for s in sources]
+    if len(set(names)) != len(names):
+        raise DwbenchError(f"2D source listed twice: {', '.join(names)}")
+    if int(heatmap_size) < 4 or int(crop_size) < 1:
+        raise DwbenchError(f"heatmap size must be >= 4 px and crop size >= 1 px, got {heatmap_size}, {crop_size}")
+    sigma = default_sigma(heatmap_size) if sigma is None else float(sigma)
+    options = {"dataset": dataset, "sources": names, "heatmaps": heatmaps, "heatmap_size": int(heatmap_size),
+               "crop_size": int(crop_size), "sigma": sigma, "seed": int(seed)}
+    full_config = {**(config or {}), **options}
+    prov = provenance(full_config, seed, inputs)
+    key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
+                       "version": prov["version"]})
+    skel = specs.skeleton("h36m17")
+    writer = None
+    with _progress(quiet) as bar:
+        task = bar.add_task(Path(out).name, total=total, frame_views=0)
+        for seq in sequences:
+            seq.validate()
+            if writer is None:
+                writer = StoreWriter(out, dataset=dataset, fps=seq.fps, n_views=seq.n_views,
+                                     joint_names=list(skel.names), joint_parents=list(skel.parents),
+                                     root_joint=skel.root, provenance=prov, part_key=key)
+            if seq.gt3d.shape[1] != skel.n_joints:
+                raise DwbenchError(f"{seq.name}: {seq.gt3d.shape[1]} joints, stores hold the {skel.n_joints} "
+                                   f"h36m17 joints")
+            if not writer.has_part(seq.name):
+                writer.write_sequence(*_with_sources(seq, sources, heatmaps=heatmaps, size=int(heatmap_size),
+                                                     crop_size=int(crop_size), sigma=sigma, seed=int(seed)))
+            bar.update(task, advance=1,
+                       frame_views=bar.tasks[0].fields["frame_views"] + seq.n_frames * seq.n_views)
+    if writer is None:
+        raise DwbenchError("no sequences to prepare (check the input folder and the subject filter)")
+    return writer.finish()
+
+
+def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: int, crop_size: int,
+                  sigma: float, seed: int) -> tuple[SequenceData, dict[str, SourceHeatmaps]]:
+    gt2d = gt_keypoints(seq)
+    centres, sides = crop_boxes(gt2d)
+    affine = heatmap_affines(centres, sides, size)
+    out = SequenceData(subject=seq.subject, action=seq.action, subaction=seq.subaction, gt3d=seq.gt3d,
+                       cameras=seq.cameras, fps=seq.fps, split=seq.split)
+    hms: dict[str, SourceHeatmaps] = {}
+    for spec in specs_:
+        name = parse_source(spec)[0]
+        src = make_source(seq, spec, gt2d, seed)
+        out.sources[name] = src
+        hms[name] = source_heatmaps(src, affine, mode=heatmaps, size=size, crop_size=crop_size, sigma=sigma)
+    out.validate()
+    return out, hms
+
+
+# -- the prepare commands ---------------------------------------------------------------------
+
+def prepare_sample(out: str | os.PathLike, *, sources: list[str] = ("gt",), heatmaps: str = "params",
+                   heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None, seed: int = 0,
+                   max_frames: int | None = None, quiet: bool = False) -> Path:
+    """``dwbench prepare sample``: the embedded S1/S9 sample (:mod:`dwbench.data.sample`) -> a store."""
+    from .sample import sample_path, sample_sequences
+
+    seqs = list(sample_sequences(max_frames=max_frames))
+    config = {"command": "prepare sample", "max_frames": max_frames}
+    return build_store(seqs, out, dataset="sample", sources=list(sources), heatmaps=heatmaps,
+                       heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed, config=config,
+                       inputs=[sample_path()], quiet=quiet, total=len(seqs))
+
+
+def prepare_motion(motion_dir: str | os.PathLike, out: str | os.PathLike, *, subjects: list[str] | None = None,
+                   rig: str = "h36m", max_frames: int | None = None, sources: list[str] = ("gt",),
+                   heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256,
+                   sigma: float | None = None, seed: int = 0, quiet: bool = False, skip_outside: bool = False) -> Path:
+    """``dwbench prepare motion``: Human3.6M motion files (``S<k>.npz``) seen by a camera rig -> a store."""
+    from .motion import motion_files, motion_sequences
+
+    files = motion_files(motion_dir, subjects)
+    total = 0
+    for f in files:  # count the clips without decoding them, for the progress bar
+        with np.load(f) as z:
+            total += sum(k.endswith("/rel") for k in z.files)
+    config = {"command": "prepare motion", "subjects": [f.stem for f in files], "rig": rig,
+              "max_frames": max_frames, "skip_outside": skip_outside}
+    seqs = motion_sequences(motion_dir, subjects, rig=rig, max_frames=max_frames, skip_outside=skip_outside)
+    return build_store(seqs, out,
+                       dataset="motion", sources=list(sources), heatmaps=heatmaps, heatmap_size=heatmap_size,
+                       crop_size=crop_size, sigma=sigma, seed=seed, config=config, inputs=files, quiet=quiet,
+                       total=total)
