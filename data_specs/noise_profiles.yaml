@@ -1,0 +1,165 @@
+# Synthetic 2D detector profiles (`synthetic:<name>` sources), read by dwbench.data.synthetic.
+# What a profile must model and the sb-like calibration target: shared/specs/noise-profiles.md.
+# FROZEN once calibrated: changing any number here changes every synthetic result downstream; add a new
+# profile (or bump `version`) instead of editing a published one.
+#
+# Units: `*_box` values are fractions of the person's 2D box in that view and frame (the larger side of the
+# bounding box of the ground-truth 2D joints, px), because a top-down detector (CPN, SimpleBaseline) works on
+# a crop of that box and its errors are a roughly fixed number of heatmap pixels; `*_ms` milliseconds;
+# `*_mm` millimetres; rates are events per second per view (per swap unit or per joint).
+version: 1
+
+# Body capsules for self-occlusion (dwbench.data.self_occlusion): [joint a, joint b, radius mm].
+capsules: &capsules
+  - [pelvis, thorax, 110]
+  - [l_shoulder, r_shoulder, 70]
+  - [neck_nose, head, 95]
+  - [r_hip, r_knee, 70]
+  - [r_knee, r_ankle, 50]
+  - [l_hip, l_knee, 70]
+  - [l_knee, l_ankle, 50]
+  - [l_shoulder, l_elbow, 50]
+  - [l_elbow, l_wrist, 40]
+  - [r_shoulder, r_elbow, 50]
+  - [r_elbow, r_wrist, 40]
+
+# Relative error scale of each joint (h36m17 names): extremities are harder than the torso.
+joint_scale: &joint_scale
+  pelvis: 0.8
+  r_hip: 0.85
+  r_knee: 1.0
+  r_ankle: 1.25
+  l_hip: 0.85
+  l_knee: 1.0
+  l_ankle: 1.25
+  spine: 0.8
+  thorax: 0.8
+  neck_nose: 0.9
+  head: 1.1
+  l_shoulder: 0.85
+  l_elbow: 1.2
+  l_wrist: 1.5
+  r_shoulder: 0.85
+  r_elbow: 1.2
+  r_wrist: 1.5
+
+# Left/right swap units: all pairs of a unit swap together (a detector confuses the whole lower limb).
+swap_units: &swap_units
+  legs: [[r_knee, l_knee], [r_ankle, l_ankle]]
+  arms: [[r_elbow, l_elbow], [r_wrist, l_wrist]]
+
+profiles:
+  sb-like:
+    description: >-
+      SimpleBaseline-like 2D detector on Human3.6M. Ordinary error: per view, joint and coordinate, a sum of an
+      AR(1) process (time constant tau_ms) carrying `correlated_fraction` of the variance and a white part,
+      std sigma_box x joint_scale x (1 + occlusion_gain x self-occlusion) x box px. Gross failures: left/right
+      swaps of knees+ankles or elbows+wrists (more likely while the two limbs overlap in the image) and
+      outliers far from the joint (more likely while it is occluded), each lasting mean_duration_ms, with
+      their rates multiplied by action_gross_factor (SimpleBaseline's Algebraic-Full errors are dominated by
+      Greeting, SittingDown and Waiting). Confidence is a noisy logistic function of the error and occlusion.
+    sigma_box: 0.0060
+    correlated_fraction: 0.7
+    tau_ms: 300
+    occlusion_gain: 1.0
+    joint_scale: *joint_scale
+    capsules: *capsules
+    swaps:
+      units: *swap_units
+      rate_per_s: 0.02
+      mean_duration_ms: 400
+      min_frames: 5
+      proximity_box: 0.08
+      proximity_floor: 0.2
+    outliers:
+      joints: [r_knee, r_ankle, l_knee, l_ankle, head, l_elbow, l_wrist, r_elbow, r_wrist]
+      rate_per_s: 0.01
+      mean_duration_ms: 300
+      min_frames: 3
+      distance_box: [0.12, 0.4]
+      occlusion_weight: 3.0
+    action_gross_factor: {Greeting: 10.0, SittingDown: 13.0, Waiting: 13.0}
+    confidence:
+      bias: 3.0
+      error_slope: 1.2
+      occlusion_slope: 1.0
+      noise: 0.5
+    modes:
+      width_gain: 1.5
+      swap_amplitude: 0.7
+      proximity_amplitude: 0.6
+      outlier_amplitude: 0.6
+      second_sigma_scale: 1.5
+    # Measured by benchmarks/calibrate_noise.py --profile sb-like (seed 0, all 26 S9 sequences, 59,527 frames,
+    # 4 real cameras, unweighted DLT of all views, root-relative). Target: 27.5 mm (paper, Algebraic Full, SB).
+    calibration:
+      subject: S9
+      seed: 0
+      frames: 59527
+      mean_2d_error_px: 4.18
+      median_2d_error_px: 2.49
+      correlated_fraction: 0.70
+      tau_ms: 295
+      lag5_acf: 0.50
+      swap_events_per_s_per_view_unit: 0.066
+      swap_frame_fraction: 0.027
+      outlier_events_per_s_per_view_joint: 0.034
+      outlier_frame_fraction: 0.010
+      mpjpe_root_relative_mm: {avg: 27.4, all: 27.3}   # seed 1: avg 27.2
+      mpjpe_per_action_mm: {Directions: 23.3, Eating: 18.0, Greeting: 50.8, Phoning: 20.4, Photo: 20.3,
+                            Posing: 21.6, Purchases: 16.3, Sitting: 15.8, SittingDown: 56.4, Waiting: 49.0,
+                            WalkDog: 21.0, WalkTogether: 21.8, Walking: 21.6}
+  cpn-like:
+    description: >-
+      CPN-like 2D detector (worse than sb-like, gross failures spread over all actions). Same model as sb-like
+      with a larger ordinary error and higher gross-failure rates everywhere.
+    sigma_box: 0.0100
+    correlated_fraction: 0.7
+    tau_ms: 300
+    occlusion_gain: 1.0
+    joint_scale: *joint_scale
+    capsules: *capsules
+    swaps:
+      units: *swap_units
+      rate_per_s: 0.05
+      mean_duration_ms: 400
+      min_frames: 5
+      proximity_box: 0.08
+      proximity_floor: 0.2
+    outliers:
+      joints: [r_knee, r_ankle, l_knee, l_ankle, head, l_elbow, l_wrist, r_elbow, r_wrist]
+      rate_per_s: 0.02
+      mean_duration_ms: 300
+      min_frames: 3
+      distance_box: [0.12, 0.4]
+      occlusion_weight: 3.0
+    action_gross_factor: {}
+    confidence:
+      bias: 3.0
+      error_slope: 1.2
+      occlusion_slope: 1.0
+      noise: 0.5
+    modes:
+      width_gain: 1.5
+      swap_amplitude: 0.7
+      proximity_amplitude: 0.6
+      outlier_amplitude: 0.6
+      second_sigma_scale: 1.5
+    # Measured as for sb-like. Chosen target: about 35 mm (the paper's CPN rows: Adafuse Full 35.8 mm).
+    calibration:
+      subject: S9
+      seed: 0
+      frames: 59527
+      mean_2d_error_px: 5.68
+      median_2d_error_px: 4.14
+      correlated_fraction: 0.70
+      tau_ms: 297
+      lag5_acf: 0.50
+      swap_events_per_s_per_view_unit: 0.051
+      swap_frame_fraction: 0.020
+      outlier_events_per_s_per_view_joint: 0.019
+      outlier_frame_fraction: 0.006
+      mpjpe_root_relative_mm: {avg: 34.7, all: 34.5}   # seed 1: avg 35.0
+      mpjpe_per_action_mm: {Directions: 40.1, Eating: 33.2, Greeting: 39.1, Phoning: 31.6, Photo: 34.3,
+                            Posing: 38.8, Purchases: 32.7, Sitting: 31.6, SittingDown: 27.4, Waiting: 37.3,
+                            WalkDog: 34.4, WalkTogether: 36.3, Walking: 34.5}
