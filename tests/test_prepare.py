@@ -12,7 +12,7 @@ from dwbench.data.prepare import build_store, gt_keypoints, parse_source
 from dwbench.data.sample import sample_path, sample_sequences
 from dwbench.data.store import open_store
 from dwbench.errors import DwbenchError
-from dwbench.geometry.camera import apply_affine, project
+from dwbench.geometry.camera import apply_affine, load_h36m_cameras, project
 
 
 def _seqs(n=3, T=12):
@@ -256,10 +256,30 @@ def test_sigkill_then_rerun(tmp_path):
     _same(out, ref)
 
 
+def test_h36m_rig_refits_paths_that_leave_an_image(motion_dir):
+    # S9/walking_2 leaves view 3 at frame 213 where the exp-map release centred it; the h36m rig then moves it by
+    # the smallest rigid yaw + floor shift that keeps it in every image (the original placement is lost anyway)
+    from dwbench.data.motion import check_in_view, load_motion
+
+    raw = load_motion(motion_dir / "S9.npz")["walking_2"][:300]
+    cams = load_h36m_cameras("S9")
+    with pytest.raises(DwbenchError, match="outside the image"):
+        check_in_view(raw, cams, "raw")
+    seq = next(s for s in motion_sequences(motion_dir, subjects=["S9"], max_frames=300) if s.name == "S9/Walking_2")
+    check_in_view(seq.gt3d, cams, seq.name)
+    # rigid: root-relative poses and heights are unchanged up to one rotation about z
+    assert np.allclose(seq.gt3d[..., 2], raw[..., 2], atol=1e-3)
+    d_raw = np.linalg.norm(raw[:, :, None] - raw[:, None], axis=-1)
+    d_new = np.linalg.norm(seq.gt3d[:, :, None] - seq.gt3d[:, None], axis=-1)
+    assert np.abs(d_raw - d_new).max() < 1e-2
+
+
 def test_skip_outside(motion_dir):
-    # S9/walking_2 leaves view 3 at frame 213 (h36m rig); with skip_outside it is left out, by default an error
-    with pytest.raises(DwbenchError, match="Walking_2"):
-        list(motion_sequences(motion_dir, subjects=["S9"], max_frames=300))
-    with pytest.warns(UserWarning, match="Walking_2"):
-        names = [s.name for s in motion_sequences(motion_dir, subjects=["S9"], max_frames=300, skip_outside=True)]
-    assert "S9/Walking_2" not in names and "S9/Walking_1" in names
+    # the MPI-INF-3DHP rig sees a smaller volume: a clip that fits nowhere is an error, or skipped on request
+    with pytest.raises(DwbenchError, match="does not fit"):
+        list(motion_sequences(motion_dir, subjects=["S9"], max_frames=600, rig="3dhp"))
+    with pytest.warns(UserWarning, match="does not fit"):
+        names = [s.name for s in motion_sequences(motion_dir, subjects=["S9"], max_frames=600, rig="3dhp",
+                                                  skip_outside=True)]
+    assert len(names) < 26
+

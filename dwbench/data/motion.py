@@ -50,12 +50,26 @@ def load_motion(path: str | os.PathLike) -> dict[str, np.ndarray]:
 def place_in_rig(gt3d: np.ndarray, subject: str, rig: str = "h36m") -> tuple[np.ndarray, list[Camera]]:
     """Put a motion (T, J, 3) world mm in front of a camera rig -> (moved motion (T, J, 3) mm, cameras).
 
-    The hook for other rigs: ``h36m`` uses the subject's real Human3.6M cameras and leaves the motion where it
-    is (it is already centred in their capture volume). Other rigs (``3dhp``, a camera file) go here.
+    ``h36m`` uses the subject's real Human3.6M cameras; the motion is already centred in their capture volume,
+    but its horizontal placement is not the original one (the exp-map release lost it), so a path that leaves
+    an image is moved by the smallest rigid yaw + floor shift that keeps it in every image
+    (:func:`dwbench.data.converters.rig.fit_in_view`). ``3dhp`` (MPI-INF-3DHP cameras 0, 2, 7, 8) or a
+    ``camera.calibration`` path: the motion is placed where the cameras look
+    (:func:`dwbench.data.converters.rig.place_in_rig`).
     """
+    from .converters.rig import fit_in_view, load_rig
+    from .converters.rig import place_in_rig as place_in_other_rig
+
     if rig == "h36m":
-        return gt3d, load_h36m_cameras(subject)
-    raise DwbenchError(f"camera rig {rig!r} is not available (known: h36m)")
+        cams = load_h36m_cameras(subject)
+        try:
+            check_in_view(gt3d, cams, "motion")
+            return gt3d, cams
+        except DwbenchError:
+            placed, _ = fit_in_view(gt3d, cams)
+            return placed, cams
+    cams = load_rig(rig)
+    return place_in_other_rig([gt3d], cams)[0], cams
 
 
 def check_in_view(gt3d: np.ndarray, cameras: list[Camera], where: str) -> None:
@@ -78,8 +92,8 @@ def motion_to_sequences(motion: dict[str, np.ndarray], subject_of: callable, *, 
     """SequenceData for each motion clip (sorted by key): ``subject_of(key) -> (subject, raw action name)``.
 
     A clip with a joint outside a camera image raises :class:`DwbenchError`, or with ``skip_outside`` is left
-    out with a warning (17 of the 159 full clips leave an H36M image at some frame: their walking paths were
-    centred, not placed, see ``../shared/data/h36m_motion/README.md``)."""
+    out with a warning. On the h36m rig every clip is first re-placed if needed (see :func:`place_in_rig`):
+    17 of the 159 full clips leave an H36M image at some frame where the release centred them."""
     wanted = None if subjects is None else set(subjects)
     for key in sorted(motion):
         subject, raw = subject_of(key)
@@ -87,10 +101,15 @@ def motion_to_sequences(motion: dict[str, np.ndarray], subject_of: callable, *, 
             continue
         action, sub = split_action(raw)
         gt = motion[key][:max_frames] if max_frames else motion[key]
-        gt, cams = place_in_rig(gt, subject, rig)
-        seq = SequenceData(subject=subject, action=action, subaction=sub, gt3d=np.ascontiguousarray(gt, np.float32),
-                           cameras=cams, fps=MOTION_FPS, split=default_split(subject))
+        name = f"{subject}/{action}_{sub}"
         try:
+            try:
+                gt, cams = place_in_rig(gt, subject, rig)
+            except DwbenchError as e:
+                raise DwbenchError(f"{name}: {e}") from None
+            seq = SequenceData(subject=subject, action=action, subaction=sub,
+                               gt3d=np.ascontiguousarray(gt, np.float32), cameras=cams, fps=MOTION_FPS,
+                               split=default_split(subject))
             check_in_view(seq.gt3d, cams, seq.name)
         except DwbenchError as e:
             if not skip_outside:
