@@ -47,6 +47,303 @@ def cli(ctx, verbose):
     ctx.obj["verbose"] = verbose
 
 
+class _MethodChoice(click.Choice):
+    """``--method`` choices read from the registry when first needed (importing methods pulls in torch)."""
+
+    def __init__(self):
+        super().__init__([], case_sensitive=True)
+
+    @property
+    def choices(self):
+        from .methods import available
+        return available()
+
+    @choices.setter
+    def choices(self, value):
+        pass
+
+
+@cli.command("schedule", epilog="""\b
+Example:
+  dwbench schedule interleaved --interval 2 --views 4 --frames 48 --show
+  dwbench schedule nonuniform --window 10 --seed 1 --plot nonuniform.png""")
+@click.argument("kind", type=click.Choice(["full", "interleaved", "nonuniform", "sync"]))
+@click.option("--interval", type=int, default=1, show_default=True, help="Frames K between capture slots.")
+@click.option("--window", type=int, default=None, help="Slots X per window (nonuniform; X > views).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random placement/jitter/drops.")
+@click.option("--views", type=int, default=4, show_default=True, help="Number of views V.")
+@click.option("--frames", type=int, default=48, show_default=True, help="Frames in the sequence.")
+@click.option("--fps", type=float, default=50.0, show_default=True, help="Frame rate (Hz).")
+@click.option("--jitter-ms", type=float, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
+@click.option("--drop", type=float, default=0.0, show_default=True, help="Probability a capture is lost.")
+@click.option("--output", type=click.Choice(["capture", "every-frame"]), default="capture", show_default=True)
+@click.option("--show", is_flag=True, help="Print the timeline (views x frames).")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None, help="Draw the timeline into a PNG.")
+def schedule_cmd(kind, interval, window, seed, views, frames, fps, jitter_ms, drop, output, show, plot):
+    """Show which view captures which frame under a schedule KIND."""
+    from rich.console import Console
+
+    from .schedule import make_schedule
+    from .schedule_view import plot_timeline, summary, timeline_text
+
+    s = make_schedule(kind, frames, views, interval=interval, window=window, seed=seed, fps=fps,
+                      jitter_ms=jitter_ms, drop=drop, output=output)
+    click.echo(summary(s))
+    if show:
+        Console(highlight=False).print(timeline_text(s))
+    if plot:
+        plot_timeline(s, plot)
+        click.echo(f"wrote {plot}")
+
+
+@cli.command("run", epilog="""\b
+Example:
+  dwbench run --store runs/sample.h5 --method triangulate --input sparse --interval 6 --out runs/sparse6
+  dwbench run --store runs/sample.h5 --method interp-slerp --input sync --interval 1 --out runs/slerp1""")
+@click.option("--store", "store", required=True, type=click.Path(), help="The store (dwbench prepare).")
+@click.option("--method", required=True, type=_MethodChoice(), help="Registered method.")
+@click.option("--input", "input_", type=click.Choice(["full", "sparse", "sync"]), default="full",
+              show_default=True, help="Input regime: all views every frame, interleaved views, or synchronised.")
+@click.option("--interval", type=int, default=1, show_default=True, help="Frames K between capture slots.")
+@click.option("--window", type=int, default=None, help="Non-uniform window X (with --input sparse).")
+@click.option("--source", default="gt", show_default=True, help="2D source in the store (gt, cpn, ...).")
+@click.option("--split", default="test", show_default=True, help="Split whose sequences are run.")
+@click.option("--eval-stride", type=int, default=1, show_default=True, help="Score every N-th group only.")
+@click.option("--fill", type=click.Choice(["hold", "linear"]), default=None,
+              help="Sparse triangulation: hold each view's last 2D, or interpolate it.")
+@click.option("--checkpoint", type=click.Path(), default=None, help="model.pt of a learned method.")
+@click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Method option (repeatable).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Schedule seed (nonuniform, jitter, drop).")
+@click.option("--output", type=click.Choice(["capture", "every-frame"]), default="capture", show_default=True,
+              help="Output (and score) at capture frames, or at every frame.")
+@click.option("--jitter-ms", type=float, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
+@click.option("--drop", type=float, default=0.0, show_default=True, help="Probability a capture is lost.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder to create.")
+def run_cmd(store, method, input_, interval, window, source, split, eval_stride, fill, checkpoint, option, seed,
+            output, jitter_ms, drop, out):
+    """Run a METHOD on a store's split and write predictions, schedule and metrics to --out."""
+    from .runner import method_options, run
+
+    m = run(store, method, input=input_, interval=interval, window=window, source=source, split=split, out=out,
+            eval_stride=eval_stride, seed=seed, output=output, jitter_ms=jitter_ms, drop=drop,
+            options=method_options(option, fill=fill, checkpoint=checkpoint), progress=True)
+    click.echo(f"{m['label']} ({m['input_type']}, interval {m['interval']}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
+               f"avg over {len(m['mpjpe_mm']['per_action'])} actions, {m['n_frames']} frames -> {out}")
+
+
+@cli.command("report", epilog="""\b
+Examples:
+  dwbench report runs/sparse6 runs/full --format markdown
+  dwbench report runs/* --format latex --paper --out table.tex --plots figures/
+  dwbench report runs/k1 runs/k6 runs/k12 --table interval --format csv""")
+@click.argument("run_dirs", nargs=-1, required=True, type=click.Path(exists=True, file_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["latex", "markdown", "csv", "json"]), default=None,
+              help="Output format (default: from --out's suffix, else markdown); csv/json are tidy: one row per "
+                   "run x action x metric.")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write here instead of stdout.")
+@click.option("--table", "kind", type=click.Choice(["per-action", "interval", "nonuniform", "ablation",
+                                                    "efficiency", "3dhp"]),
+              default="per-action", show_default=True, help="Which table of the paper.")
+@click.option("--metric", type=click.Choice(["mpjpe", "mpjpe-abs", "p-mpjpe", "n-mpjpe", "mpjve"]),
+              default="mpjpe", show_default=True, help="Error shown in the table.")
+@click.option("--paper", is_flag=True, help="Add the paper's published rows and ours - paper deltas.")
+@click.option("--standalone/--no-standalone", default=None,
+              help="LaTeX: a whole compilable document (default: on when --out ends with .tex).")
+@click.option("--plots", "plots_dir", type=click.Path(file_okay=False), default=None,
+              help="Also write figures (PNG and PDF) into this folder.")
+def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir):
+    """Tables (and figures) from run folders of `dwbench run`."""
+    from .report import build_table, format_for, render, write_plots
+
+    fmt = format_for(out, fmt)
+    if standalone is None:
+        standalone = bool(out and out.endswith(".tex"))
+    text = render(build_table(run_dirs, kind, metric, paper), fmt, standalone=standalone)
+    if out:
+        with open(out, "w") as f:
+            f.write(text)
+        click.echo(f"wrote {out}", err=True)
+    else:
+        click.echo(text, nl=False)
+    if plots_dir:
+        for p in write_plots(run_dirs, plots_dir, metric):
+            click.echo(f"wrote {p}", err=True)
+
+
+def _prepare_options(f):
+    """Options shared by every ``prepare`` subcommand."""
+    f = click.option("--quiet", is_flag=True, help="No progress bar.")(f)
+    f = click.option("--seed", type=int, default=0, show_default=True, help="Seed of synthetic sources.")(f)
+    f = click.option("--sigma", type=float, default=None, help="Heatmap Gaussian sigma, heatmap px "
+                     "[default: heatmap size / 32, i.e. 2 at 64]")(f)
+    f = click.option("--crop", "crop_size", type=int, default=256, show_default=True,
+                     help="Image crop side the heatmaps stand for, px.")(f)
+    f = click.option("--heatmap-size", type=int, default=64, show_default=True, help="Heatmap H = W, px.")(f)
+    f = click.option("--heatmaps", type=click.Choice(["params", "dense", "none"]), default="params",
+                     show_default=True, help="Store Gaussian parameters (rendered on read), dense float16 "
+                     "heatmaps, or none.")(f)
+    f = click.option("--source", "sources", multiple=True, default=("gt",), show_default=True,
+                     help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N], or one the data provides.")(f)
+    f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
+    return f
+
+
+@cli.group("prepare")
+def prepare_group():
+    """Turn a dataset into a dwbench store (HDF5; see data_specs/store.md).
+
+    A killed prepare resumes where it stopped when rerun with the same arguments."""
+
+
+@prepare_group.command("sample", epilog="""\b
+Example:
+  dwbench prepare sample --out runs/sample.h5
+  dwbench prepare sample --out runs/sample_sb.h5 --source gt --source synthetic:sb-like --heatmaps dense""")
+@_prepare_options
+@click.option("--max-frames", type=int, default=None, help="Keep only the first N frames of each sequence.")
+def prepare_sample_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, max_frames):
+    """The embedded sample: 10 s of every action of S1 (train) and S9 (test), real Human3.6M cameras."""
+    from .data.prepare import prepare_sample
+
+    path = prepare_sample(out, sources=list(sources), heatmaps=heatmaps, heatmap_size=heatmap_size,
+                          crop_size=crop_size, sigma=sigma, seed=seed, max_frames=max_frames, quiet=quiet)
+    click.echo(f"wrote {path}")
+
+
+@prepare_group.command("motion", epilog="""\b
+Example:
+  dwbench prepare motion --motion-dir ../shared/data/h36m_motion --subjects S1,S9 --out runs/motion.h5""")
+@_prepare_options
+@click.option("--motion-dir", required=True, type=click.Path(file_okay=False), help="Folder of S<k>.npz files.")
+@click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S1,S9 [default: all files].")
+@click.option("--rig", default="h36m", show_default=True, help="Camera rig the motion is seen by: h36m (per-subject real cameras), 3dhp (MPI-INF-3DHP cameras 0, 2, 7, 8) or a camera.calibration file.")
+@click.option("--max-frames", type=int, default=None, help="Keep only the first N frames of each sequence.")
+@click.option("--skip-outside", is_flag=True, help="Leave out (with a warning) sequences with a joint outside "
+              "an image, instead of stopping.")
+def prepare_motion_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, motion_dir, subjects,
+                       rig, max_frames, skip_outside):
+    """Human3.6M motion (../shared/data/h36m_motion) seen by a camera rig (default: the real H36M cameras)."""
+    from .data.prepare import prepare_motion
+
+    subject_list = [s.strip() for s in subjects.split(",") if s.strip()] if subjects else None
+    path = prepare_motion(motion_dir, out, subjects=subject_list, rig=rig, max_frames=max_frames,
+                          sources=list(sources), heatmaps=heatmaps, heatmap_size=heatmap_size,
+                          crop_size=crop_size, sigma=sigma, seed=seed, quiet=quiet, skip_outside=skip_outside)
+    click.echo(f"wrote {path}")
+
+
+@cli.command("inspect", epilog="""\b
+Example:
+  dwbench inspect runs/sample.h5""")
+@click.argument("store", type=click.Path(dir_okay=False))
+def inspect_cmd(store):
+    """Show what a STORE holds: subjects, actions, frames, views, 2D sources and their error, size."""
+    from rich.console import Console
+
+    from .data.store_summary import inspect_store, inspect_table
+
+    Console().print(inspect_table(inspect_store(store)))
+
+
+def _csv(text: str | None) -> list[str] | None:
+    return [s.strip() for s in text.split(",") if s.strip()] if text else None
+
+
+@prepare_group.command("h36m", epilog="""\b
+Examples:
+  dwbench prepare h36m --positions-3d data_3d_h36m.npz --positions-2d data_2d_h36m_cpn_ft_h36m_dbb.npz \\
+      --source gt --source cpn --out runs/h36m.h5
+  dwbench prepare h36m --toolbox-pkl h36m_validation.pkl --toolbox-cameras camera_data.pkl --out runs/h36m.h5
+  dwbench prepare h36m --mmpose-npz h36m_test.npz --mmpose-cameras cameras.pkl --out runs/h36m.h5
+  dwbench prepare h36m --expmap-dir h3.6m/dataset --subjects S9,S11 --out runs/h36m_expmap.h5""")
+@_prepare_options
+@click.option("--positions-3d", type=click.Path(dir_okay=False), help="VideoPose3D data_3d_h36m.npz.")
+@click.option("--positions-2d", multiple=True, type=click.Path(dir_okay=False),
+              help="VideoPose3D data_2d_h36m_<detector>.npz (repeatable; sources cpn, detectron, detectron_coco, "
+                   "gt2d).")
+@click.option("--toolbox-pkl", type=click.Path(dir_okay=False), help="H36M-Toolbox h36m_train/validation.pkl.")
+@click.option("--toolbox-cameras", type=click.Path(dir_okay=False), help="H36M-Toolbox camera_data.pkl.")
+@click.option("--mmpose-npz", type=click.Path(dir_okay=False), help="mmpose *_h36m_body3d.npz / h36m_test.npz.")
+@click.option("--mmpose-cameras", type=click.Path(dir_okay=False), help="mmpose cameras.pkl.")
+@click.option("--expmap-dir", type=click.Path(file_okay=False), help="Exp-map release: S*/<action>_<n>.txt.")
+@click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S9,S11 [default: all].")
+@click.option("--split", type=click.Choice(["train", "test", "all"]), default="all", show_default=True,
+              help="Keep only the sequences of this split (train S1,S5-S8; test S9,S11).")
+def prepare_h36m_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, positions_3d,
+                     positions_2d, toolbox_pkl, toolbox_cameras, mmpose_npz, mmpose_cameras, expmap_dir, subjects,
+                     split):
+    """Human3.6M from a published release (VideoPose3D, H36M-Toolbox, mmpose or the exp-map text files)."""
+    from .data.converters.prepare import prepare_h36m
+
+    path = prepare_h36m(out, split=split, subjects=_csv(subjects), sources=list(sources), heatmaps=heatmaps,
+                        heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed, quiet=quiet,
+                        positions_3d=positions_3d, positions_2d=list(positions_2d), toolbox_pkl=toolbox_pkl,
+                        toolbox_cameras=toolbox_cameras, mmpose_npz=mmpose_npz, mmpose_cameras=mmpose_cameras,
+                        expmap_dir=expmap_dir)
+    click.echo(f"wrote {path}")
+
+
+@prepare_group.command("3dhp", epilog="""\b
+Examples:
+  dwbench prepare 3dhp --root mpi_inf_3dhp --views 0,2,7,8 --out runs/3dhp.h5
+  dwbench prepare 3dhp --root mpi_inf_3dhp --test --subjects TS1,TS2,TS3,TS4 --out runs/3dhp_test.h5""")
+@_prepare_options
+@click.option("--root", required=True, type=click.Path(file_okay=False), help="Folder with S*/Seq*/ (and TS*/).")
+@click.option("--views", default="0,2,7,8", show_default=True, help="Comma-separated camera indices.")
+@click.option("--test", is_flag=True, help="The monocular test set TS*/annot_data.mat instead.")
+@click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S1,S2 or TS1 [default: all].")
+def prepare_3dhp_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, root, views, test,
+                     subjects):
+    """MPI-INF-3DHP: training sequences seen by the chosen views, or the test set."""
+    from .data.converters.prepare import prepare_3dhp
+
+    try:
+        view_list = tuple(int(v) for v in _csv(views) or ())
+    except ValueError:
+        raise click.BadParameter(f"--views must be comma-separated integers, got {views!r}") from None
+    path = prepare_3dhp(root, out, views=view_list, test=test, subjects=_csv(subjects), sources=list(sources),
+                        heatmaps=heatmaps, heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed,
+                        quiet=quiet)
+    click.echo(f"wrote {path}")
+
+
+@cli.command("train", epilog="""\b
+Examples:
+  dwbench train --method interp-mcc --store runs/sample.h5 --input sync --interval 6 --out runs/mcc6
+  dwbench train --method adafuse --store runs/sample.h5 --input full --width cpu --loss mse --out runs/adafuse
+  dwbench run --store runs/sample.h5 --method adafuse --input sync --checkpoint runs/adafuse \\
+      --option interp=mcc --option mcc_checkpoint=runs/mcc6 --interval 6 --out runs/adafuse_mcc6
+Rerunning the same command resumes from OUT/checkpoint.pt.""")
+@click.option("--method", required=True, help="Learned method (interp-mcc, adafuse, ...).")
+@click.option("--store", "store", required=True, type=click.Path(), help="The store (dwbench prepare).")
+@click.option("--source", default="gt", show_default=True, help="2D source in the store (gt, cpn, ...).")
+@click.option("--input", "input_", type=click.Choice(["full", "sparse", "sync"]), default=None,
+              help="Input regime the model is trained for (default: the method's).")
+@click.option("--interval", type=int, default=None, help="Frames K between capture slots (default 1).")
+@click.option("--epochs", type=int, default=None, help="Passes over the training items (method default).")
+@click.option("--max-steps", type=int, default=None, help="Stop after this many steps in total.")
+@click.option("--batch-size", type=int, default=None, help="Items per step (method default).")
+@click.option("--lr", type=float, default=None, help="Adam learning rate (method default).")
+@click.option("--seed", type=int, default=None, help="Random seed (default 0).")
+@click.option("--width", default=None, help="Network width (adafuse: cpu, official or conv,feat,dist,mlp...).")
+@click.option("--loss", default=None, help="Training loss (adafuse: mse or smooth2d).")
+@click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Training option (repeatable).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Training folder (model.pt).")
+def train_cmd(method, store, source, input_, interval, epochs, max_steps, batch_size, lr, seed, width, loss, option,
+              quiet, out):
+    """Train a learned METHOD on the store's train split into --out (resumable)."""
+    from .methods import train_method
+    from .runner import method_options
+
+    rec = train_method(method, store, out, quiet=quiet, epochs=epochs, max_steps=max_steps, batch_size=batch_size,
+                       lr=lr, seed=seed, options=method_options(option, source=source, input=input_,
+                                                                interval=interval, width=width, loss=loss))
+    last = rec["log"][-1] if rec["log"] else {}
+    val = {k: round(v, 3) for k, v in last.items() if k.startswith("val_") and isinstance(v, float)}
+    click.echo(f"trained {method}: {len(rec['log'])} steps, loss {last.get('loss', float('nan')):.4g} {val} -> {out}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: click usage errors also become one line and exit status 2."""
     try:
