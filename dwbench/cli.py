@@ -344,6 +344,87 @@ def train_cmd(method, store, source, input_, interval, epochs, max_steps, batch_
     click.echo(f"trained {method}: {len(rec['log'])} steps, loss {last.get('loss', float('nan')):.4g} {val} -> {out}")
 
 
+def _echo_sweep(result: dict) -> None:
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(result["counts"].items()))
+    click.echo(f"cells: {counts}; report {result['report'][0]}; index {result['index']}")
+    for log in result["failed"]:
+        click.echo(f"failed: see {log}", err=True)
+
+
+def _sweep_options(f):
+    """Executor options shared by ``sweep`` and ``reproduce``."""
+    f = click.option("--retry-failed", is_flag=True, help="Rerun the cells that failed before (FAILED marker).")(f)
+    f = click.option("--max-parallel", type=int, default=None, help="At most this many CPUs busy at once "
+                     "[default: os.cpu_count()].")(f)
+    f = click.option("--address", default=None, help="Existing Ray cluster (ray executor); default: a local "
+                     "Ray started for the sweep, loopback only.")(f)
+    f = click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+                     help="Process pool on this machine, or Ray tasks (pip install -e .[ray]).")(f)
+    f = click.option("--quiet", is_flag=True, help="No progress bar.")(f)
+    return f
+
+
+@cli.command("sweep", epilog="""\b
+Example (sweep.yaml):
+  store: runs/sample.h5
+  train: {max_steps: 50}
+  grid: {method: [triangulate, interp-slerp, interp-mcc], input: [sparse, sync], interval: [1, 6]}
+  dwbench sweep sweep.yaml --out runs/sweep --executor local --max-parallel 2
+Cells live in OUT/cells/<method>-<hash>; rerunning skips finished ones; OUT/report.md and OUT/sweep.json.""")
+@click.argument("config", type=click.Path(exists=True, dir_okay=False))
+@click.option("--out", type=click.Path(file_okay=False), default=None, help="Sweep folder [default: `out:` of "
+              "the YAML].")
+@_sweep_options
+def sweep_cmd(config, out, executor, address, max_parallel, retry_failed, quiet):
+    """Run a grid of runs (and the trainings they need) from a YAML CONFIG, resumably."""
+    from .sweep import run_sweep
+
+    _echo_sweep(run_sweep(config, out, executor=executor, address=address, max_parallel=max_parallel,
+                          retry_failed=retry_failed, progress=not quiet, echo=click.echo))
+
+
+@cli.command("reproduce", epilog="""\b
+Example:
+  dwbench reproduce --store runs/sample.h5 --quick --out runs/reproduce_quick
+\b
+Cost: --quick on the embedded sample with the analytic methods ran 11 cells in about 100 s on 2 busy cores
+(about 9 s a cell, 3 s of it starting Python and torch); the trainings it adds are capped at 4 steps. The full
+setting trains every learned method with its default epochs for each source and interval it is run at (about
+10 trainings per source plus about 40 cells on the sample store): expect hours on 2 cores, dominated by training.
+Estimate it for your store as the sum of `seconds` in OUT/sweep.json of a --quick run, with each training's
+seconds scaled by (default steps / 4).""")
+@click.option("--store", "store", required=True, type=click.Path(exists=True, dir_okay=False), help="The store.")
+@click.option("--out", type=click.Path(file_okay=False), default="reproduce", show_default=True,
+              help="Sweep folder.")
+@click.option("--quick", is_flag=True, help="A few training steps and --eval-stride 4 (minutes, not hours).")
+@click.option("--methods", default=None, help="Comma-separated methods to keep [default: every registered one].")
+@_sweep_options
+def reproduce_cmd(store, out, quick, methods, executor, address, max_parallel, retry_failed, quiet):
+    """Every table of the paper the STORE allows (data_specs/reproduce.yaml), with the paper's numbers."""
+    from .reproduce import reproduce
+
+    _echo_sweep(reproduce(store, out, quick=quick, executor=executor, address=address, max_parallel=max_parallel,
+                          retry_failed=retry_failed, methods=_csv(methods), progress=not quiet, echo=click.echo))
+
+
+@cli.command("bench", epilog="""\b
+Example:
+  dwbench bench --quick > bench.json""")
+@click.option("--quick", is_flag=True, help="Pass --quick to every benchmark (CI smoke run).")
+@click.option("--benchmarks-dir", type=click.Path(file_okay=False), default=None,
+              help="Folder of benchmark scripts [default: benchmarks/ of the source tree].")
+@click.option("--only", default=None, help="Comma-separated benchmark names (script stems).")
+@click.option("--timeout", "timeout_s", type=float, default=None, help="Seconds allowed per benchmark.")
+def bench_cmd(quick, benchmarks_dir, only, timeout_s):
+    """Run every benchmark script and print one JSON summary (each result or error, and the machine)."""
+    import json
+
+    from .bench import run_benchmarks
+
+    click.echo(json.dumps(run_benchmarks(benchmarks_dir, quick=quick, only=_csv(only), timeout_s=timeout_s),
+                          indent=2))
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: click usage errors also become one line and exit status 2."""
     try:

@@ -1,0 +1,41 @@
+"""dwbench.reproduce: the built-in sweep lists every table kind of the paper it can fill."""
+
+from __future__ import annotations
+
+import pytest
+
+from dwbench.report.tables import TABLE_KINDS
+from dwbench.reproduce import load_spec, main_source, reproduce, reproduce_config
+
+from test_sweep import tiny_store
+
+
+def test_main_source_prefers_simplebaseline():
+    assert main_source(["cpn", "gt", "synthetic:sb-like"]) == "synthetic:sb-like"
+    assert main_source(["cpn", "gt"]) == "cpn"
+    assert main_source(["gt", "synthetic:noisy"]) == "synthetic:noisy"
+    assert main_source(["gt"]) == "gt"
+
+
+def test_config_fills_sources_and_skips_absent_methods(tmp_path):
+    store = tiny_store(tmp_path / "s.h5", 24)
+    spec = load_spec()
+    config, notes = reproduce_config(store, quick=True, methods=["triangulate", "no-such"], spec=spec)
+    assert {g["table"] for g in config["grid"]} == {t["name"] for t in spec["tables"]} - {"ablation"}
+    assert all(g["method"] == ["triangulate"] and g["source"] == ["gt"] for g in config["grid"])
+    assert any("no-such" in n for n in notes) and any("left out" in n for n in notes)
+    assert config["run"]["eval_stride"] == spec["quick"]["run"]["eval_stride"]
+
+
+def test_reproduce_quick_lists_every_table(tmp_path):
+    store = tiny_store(tmp_path / "s.h5", 100)
+    r = reproduce(store, tmp_path / "rep", quick=True, methods=["triangulate"], max_parallel=2,
+                  progress=False, echo=lambda s: None)
+    assert r["counts"].get("done", 0) >= 6
+    report = (tmp_path / "rep" / "report.md").read_text()
+    kinds = {t["name"] for t in load_spec()["tables"]}
+    assert kinds == set(TABLE_KINDS) - {"3dhp"}
+    for kind in kinds:
+        assert f"## {kind} (" in report
+    assert "## per-action (p-mpjpe)" in report and "(paper)" in report
+    assert "skipped" in report  # the learned / absent methods are named, not faked

@@ -1,0 +1,166 @@
+"""dwbench.sweep: grid expansion, content-hashed cells, resume, retry, local and Ray executors."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from dwbench.errors import DwbenchError
+from dwbench.sweep import expand_grid, import_ray, load_config, plan_sweep, run_sweep
+
+ACTIONS = ("Walking", "Eating")
+
+
+def tiny_store(path: Path, max_frames: int) -> Path:
+    """Two actions of S1 (train) and S9 (test) of the embedded sample, ``max_frames`` frames each."""
+    from dwbench.data.prepare import build_store
+    from dwbench.data.sample import sample_sequences
+
+    seqs = [s for s in sample_sequences(max_frames=max_frames) if s.action in ACTIONS and s.subaction <= 1]
+    return build_store(seqs, path, dataset="sample", sources=["gt"], heatmaps="none", quiet=True)
+
+
+GRID = {"method": ["triangulate", "interp-slerp"], "input": ["sparse", "sync"], "interval": [1, 2]}
+
+
+def write_config(d: Path, store: Path, grid=GRID) -> Path:
+    p = d / "sweep.yaml"
+    p.write_text(yaml.safe_dump({"store": str(store), "grid": grid}))
+    return p
+
+
+def metrics_by_hash(out: Path) -> dict:
+    """Every finished cell's metrics.json under a sweep folder, by cell hash (folder name suffix)."""
+    return {p.parent.parent.name.rsplit("-", 1)[1]: json.loads(p.read_text())
+            for p in out.glob("cells/*/run/metrics.json")}
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory) -> Path:
+    return tiny_store(tmp_path_factory.mktemp("store") / "tiny.h5", 24)
+
+
+@pytest.fixture(scope="module")
+def local_sweep(store, tmp_path_factory):
+    d = tmp_path_factory.mktemp("local")
+    out = d / "out"
+    result = run_sweep(write_config(d, store), out, max_parallel=2, progress=False, echo=lambda s: None)
+    return d, out, result
+
+
+def test_expand_grid_is_sorted_product():
+    grid = {"b": [1, 2], "a": ["x", "y", "z"], "c": 5}
+    expected = [{"a": a, "b": b, "c": 5} for a in ["x", "y", "z"] for b in [1, 2]]  # nested loops, sorted keys
+    assert expand_grid(grid) == expected
+    assert expand_grid(dict(reversed(list(grid.items())))) == expected
+    with pytest.raises(DwbenchError):
+        expand_grid({"a": []})
+
+
+def test_plan_drops_impossible_cells_and_hashes_stably(store, tmp_path):
+    config = load_config(write_config(tmp_path, store))
+    plan = plan_sweep(config, tmp_path / "o")
+    combos = [(m, i, k) for m, i, k in itertools.product(*GRID.values())
+              if (m, i) in (("triangulate", "sparse"), ("interp-slerp", "sync"))]
+    assert [(c.config["method"], c.config["input"], c.config["interval"]) for c in plan.cells] == combos
+    assert len(plan.notes) == 2 and all("does not take" in n for n in plan.notes)
+    again = plan_sweep(load_config(write_config(tmp_path, store)), tmp_path / "o")
+    assert [c.hash for c in plan.cells] == [c.hash for c in again.cells]
+    assert len({c.hash for c in plan.cells}) == len(plan.cells)
+    unknown = dict(config, grid={"method": ["no-such-method", "triangulate"], "input": "sparse"})
+    assert any("no-such-method" in n for n in plan_sweep(unknown, tmp_path / "o").notes)
+
+
+def test_local_sweep_matches_direct_runs(local_sweep, store, tmp_path):
+    from dwbench.runner import run
+
+    d, out, result = local_sweep
+    assert result["counts"] == {"done": 4} and not result["failed"]
+    index = json.loads((out / "sweep.json").read_text())
+    for cell in index["cells"].values():
+        c = cell["config"]
+        direct = run(store, c["method"], input=c["input"], interval=c["interval"], out=tmp_path / cell["dir"][-16:])
+        got = json.loads(Path(cell["metrics"]).read_text())
+        assert got["mpjpe_mm"] == direct["mpjpe_mm"] and got["p_mpjpe_mm"] == direct["p_mpjpe_mm"]
+        assert got["interval"] == c["interval"] and Path(cell["dir"]).name.endswith(cell["dir"][-16:])
+    report = (out / "report.md").read_text()
+    assert "interval (mpjpe)" in report and "Triangulate+SLERP" in report
+    assert (out / "report.csv").read_text().startswith("table,")
+    assert "tabular" in (out / "report.tex").read_text()
+
+
+def test_rerun_skips_and_changed_option_reruns_only_its_cells(local_sweep, store):
+    d, out, first = local_sweep
+    before = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/run/metrics.json")}
+    again = run_sweep(write_config(d, store), out, progress=False, echo=lambda s: None)
+    assert again["counts"] == {"cached": 4}
+    assert {p: p.stat().st_mtime_ns for p in out.glob("cells/*/run/metrics.json")} == before
+    changed = dict(GRID, interval=[1, 3])
+    third = run_sweep(write_config(d, store, changed), out, progress=False, echo=lambda s: None)
+    assert third["counts"] == {"cached": 2, "done": 2}
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items())
+
+
+def test_failed_cell_does_not_stop_others_and_retry(store, tmp_path):
+    grid = [{"method": "triangulate", "input": "sparse", "interval": 1},
+            {"method": "triangulate", "input": "sparse", "interval": 1, "no_such_option": 1}]
+    cfg = write_config(tmp_path, store, grid)
+    out = tmp_path / "out"
+    r = run_sweep(cfg, out, progress=False, echo=lambda s: None)
+    assert r["counts"] == {"done": 1, "failed": 1}
+    log = Path(r["failed"][0])
+    assert log.name == "log.txt" and (log.parent / "FAILED").exists() and "no_such_option" in log.read_text()
+    t_log = log.stat().st_mtime_ns
+    r2 = run_sweep(cfg, out, progress=False, echo=lambda s: None)
+    assert r2["counts"] == {"cached": 1, "failed": 1} and log.stat().st_mtime_ns == t_log
+    r3 = run_sweep(cfg, out, retry_failed=True, progress=False, echo=lambda s: None)
+    assert r3["counts"] == {"cached": 1, "failed": 1} and log.stat().st_mtime_ns > t_log
+
+
+def test_killed_sweep_resumes(store, tmp_path):
+    cfg = write_config(tmp_path, store)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "dwbench.cli", "sweep", str(cfg), "--out", str(out),
+                          "--max-parallel", "1", "--quiet"], start_new_session=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while not list(out.glob("cells/*/run/metrics.json")) and time.time() < deadline and p.poll() is None:
+            time.sleep(0.2)
+    finally:
+        os.killpg(p.pid, signal.SIGKILL)  # the sweep and its cell process, like a machine going away
+        p.wait()
+    finished = len(list(out.glob("cells/*/run/metrics.json")))
+    assert 1 <= finished < 4
+    r = run_sweep(cfg, out, progress=False, echo=lambda s: None)
+    assert r["counts"].get("cached", 0) >= finished and sum(r["counts"].values()) == 4
+    assert set(r["counts"]) <= {"cached", "done"}
+
+
+def test_missing_ray_is_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(DwbenchError, match=r"pip install -e \.\[ray\]"):
+        import_ray()
+
+
+def test_ray_executor_gives_identical_metrics(local_sweep, store, tmp_path):
+    pytest.importorskip("ray")
+    d, out_local, _ = local_sweep
+    out = tmp_path / "ray"
+    r = run_sweep(write_config(tmp_path, store), out, executor="ray", max_parallel=2, progress=False,
+                  echo=lambda s: None)
+    assert r["counts"] == {"done": 4}
+    local, ray_m = metrics_by_hash(out_local), metrics_by_hash(out)
+    assert set(ray_m) <= set(local) and len(ray_m) == 4  # same cell hashes: the executor is not in the hash
+    for h, m in ray_m.items():
+        assert m["mpjpe_mm"] == local[h]["mpjpe_mm"] and m["p_mpjpe_mm"] == local[h]["p_mpjpe_mm"]
+    assert json.loads((out / "sweep.json").read_text())["executor"] == "ray"
