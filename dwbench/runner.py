@@ -151,7 +151,8 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
               "seed": seed, "output": output, "jitter_ms": jitter_ms, "drop": drop}
     prov = provenance(config=config, seed=seed, inputs=[store.path])
     bar = _progress(progress)
-    with h5py.File(tmp / "predictions.h5", "w") as f:
+    # Built in memory and written by Python: libhdf5 can crash the process when the disk fills mid-write.
+    with h5py.File(tmp / "predictions.h5", "w", driver="core", backing_store=False) as f:
         f.attrs["method"] = m.name
         f.attrs["provenance"] = json.dumps(prov, sort_keys=True, default=str)
         task = bar.add_task(f"{m.name} {input}", total=len(names)) if bar else None
@@ -166,16 +167,25 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
                                                             jitter_ms=jitter_ms, drop=drop, output=output)
                 sched = schedules[seq.n_frames]
                 gt = np.asarray(seq.gt3d, dtype=np.float32)[sched.output_frames]
-                pred = np.asarray(m.predict(seq, source, sched))
+                scored = scored_mask(sched, eval_stride)
+                if getattr(m, "predicts_subset", False) and not scored.all():
+                    # expensive methods predict only the scored frames; the others stay NaN in predictions.h5
+                    sub = np.asarray(m.predict(seq, source, sched, frames=sched.output_frames[scored]))
+                    pred = np.full(gt.shape, np.nan, dtype=np.float32)
+                    if sub.shape != gt[scored].shape:
+                        raise DwbenchError(f"method {m.name!r} returned poses of shape {sub.shape} for {name}; "
+                                           f"expected {gt[scored].shape} (N_scored, J, 3)")
+                    pred[scored] = sub
+                else:
+                    pred = np.asarray(m.predict(seq, source, sched))
                 if pred.shape != gt.shape:
                     raise DwbenchError(f"method {m.name!r} returned poses of shape {pred.shape} for {name}; "
                                        f"expected {gt.shape} (N_out, J, 3)")
-                if not np.all(np.isfinite(pred)):
+                if not np.all(np.isfinite(pred[scored])):
                     raise DwbenchError(f"method {m.name!r} returned NaN or inf poses for {name} (too few views "
                                        f"captured for any estimate?)")
                 # Scored from the float32 that is written, so predictions.h5 reproduces metrics.json exactly.
                 pred = pred.astype(np.float32)
-                scored = scored_mask(sched, eval_stride)
                 g = f.create_group(f"sequences/{name}")
                 g.attrs.update(subject=seq.subject, action=seq.action, n_frames=seq.n_frames)
                 g.create_dataset("frames", data=sched.output_frames.astype(np.int32))
@@ -193,6 +203,12 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
         finally:
             if bar:
                 bar.stop()
+        f.flush()
+        image = f.id.get_file_image()
+    try:
+        (tmp / "predictions.h5").write_bytes(image)
+    except OSError as e:
+        raise DwbenchError(f"cannot write predictions.h5: {e.strerror}", tmp.parent) from None
 
     all_actions = np.concatenate(actions)
     if all_actions.size == 0:

@@ -25,6 +25,9 @@ class Method:
     learned: ClassVar[bool] = False
     inputs: ClassVar[tuple[str, ...]] = ()
     defaults: ClassVar[dict[str, Any]] = {}
+    # True: predict() accepts ``frames`` (a subset of the output frames) and returns poses for those only, so
+    # ``--eval-stride`` also saves compute (the runner leaves the other frames NaN in predictions.h5).
+    predicts_subset: ClassVar[bool] = False
 
     def __init__(self, **options: Any):
         given = {k: v for k, v in options.items() if v is not None}
