@@ -1,0 +1,7 @@
+"""DenseWarper (ICLR 2026): epipolar fusion, the Warper (deformable convolutions), soft-argmax decoding.
+
+Modules: ``deform`` (pure-PyTorch DCN v1), ``fusion`` (heatmap-space epipolar max and the fused maps),
+``warper`` (the per-temporal-mode Warper), ``decode`` (windowed soft-argmax, 2D loss), ``model``.
+"""
+
+from . import method  # noqa: F401  registers "densewarper"

@@ -1,0 +1,87 @@
+"""Heatmaps -> 2D joints, and the robust 2D loss of DenseWarper (reference-implementation.md §1.4, §5).
+
+Constants of the official code are given at its 96x96 heatmaps (sigma 3 px); they scale with the heatmap
+size here: at 64x64 the soft-argmax window radius 7.5 px becomes 5 px and the loss scale c = 8 px becomes
+5.33 px, so both mean the same fraction of the crop.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ...errors import DwbenchError
+
+OFFICIAL_SIZE = 96  # heatmap px of the official constants
+
+
+def soft_argmax_windowed(hm: torch.Tensor, temperature: float = 0.05, radius: float | None = None,
+                         min_peak: float = 0.01) -> tuple[torch.Tensor, torch.Tensor]:
+    """Windowed soft-argmax: softmax(hm / T) restricted to a disc around the hard argmax.
+
+    Args:
+        hm: (*, J, H, W) heatmaps (un-normalised).
+        temperature: T of the softmax (official 0.05).
+        radius: window radius in heatmap px (default 7.5 * W / 96, the official 15-px-wide window scaled).
+        min_peak: channels whose max is <= this decode to (0, 0) (official 0.01).
+
+    Returns:
+        coords (*, J, 2) as (x, y) heatmap px (pixel centres at integers), differentiable w.r.t. ``hm``;
+        maxval (*, J) the peak value.
+    """
+    if hm.dim() < 3:
+        raise DwbenchError(f"soft_argmax_windowed: hm must be (*, J, H, W), got {tuple(hm.shape)}")
+    H, W = hm.shape[-2:]
+    r = 7.5 * W / OFFICIAL_SIZE if radius is None else float(radius)
+    flat = hm.flatten(-2)
+    maxval, arg = flat.max(-1)
+    ys = torch.arange(H, dtype=hm.dtype, device=hm.device).repeat_interleave(W)
+    xs = torch.arange(W, dtype=hm.dtype, device=hm.device).repeat(H)
+    ay, ax = ys[arg], xs[arg]
+    window = (xs - ax[..., None]) ** 2 + (ys - ay[..., None]) ** 2 <= r * r
+    # softmax over all pixels times the window, renormalised == softmax over the window alone;
+    # subtracting the max keeps exp() finite at T = 0.05.
+    e = torch.exp((flat - maxval.detach()[..., None]) / temperature) * window
+    p = e / e.sum(-1, keepdim=True)
+    coords = torch.stack([(p * xs).sum(-1), (p * ys).sum(-1)], dim=-1)
+    coords = torch.where((maxval > min_peak)[..., None], coords, torch.zeros_like(coords))
+    return coords, maxval
+
+
+def invert_affine_torch(A: torch.Tensor) -> torch.Tensor:
+    """Inverse of affines (*, 2, 3) -> (*, 2, 3) (torch twin of ``dwbench.geometry.camera.invert_affine``)."""
+    L = torch.linalg.inv(A[..., :2])
+    return torch.cat([L, -(L @ A[..., 2:])], dim=-1)
+
+
+def heatmap_to_image(coords: torch.Tensor, affine: torch.Tensor) -> torch.Tensor:
+    """Heatmap px (*, J, 2) -> image px (*, J, 2), with ``affine`` (*, 2, 3) the image -> heatmap map of the
+    crop (e.g. ``crop_affine``)."""
+    if affine.shape[-2:] != (2, 3) or coords.shape[-1] != 2:
+        raise DwbenchError(f"heatmap_to_image: coords (*, J, 2), affine (*, 2, 3), got {tuple(coords.shape)}, "
+                           f"{tuple(affine.shape)}")
+    inv = invert_affine_torch(affine.to(coords.dtype))
+    return coords @ inv[..., :2].transpose(-1, -2) + inv[..., None, :, 2]
+
+
+def joint_2d_smooth_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor,
+                         heatmap_size: int = 64, alpha: float = -10.0, c: float | None = None) -> torch.Tensor:
+    """Barron's general robust loss on the per-joint L1 distance, x 1000 mean (official ``Joint2dSmoothLoss``).
+
+    ``d = |dx| + |dy|`` (heatmap px); ``rho(d) = (|a|-2)/a * (((d/c)^2 / |a-2| + 1)^(a/2) - 1)``.
+
+    Args:
+        pred, target: (*, J, 2) heatmap px; weight: (*, J), joints with weight < 0.5 contribute 0 but
+            still count in the mean (as in the official code).
+        heatmap_size: heatmap side in px; sets the default ``c = 8 * heatmap_size / 96``.
+        alpha: Barron's shape (official -10); c: scale in heatmap px (overrides the default).
+
+    Returns:
+        scalar loss.
+    """
+    if pred.shape != target.shape or pred.shape[:-1] != weight.shape:
+        raise DwbenchError(f"joint_2d_smooth_loss: pred, target (*, J, 2) and weight (*, J) disagree: "
+                           f"{tuple(pred.shape)}, {tuple(target.shape)}, {tuple(weight.shape)}")
+    c = 8.0 * heatmap_size / OFFICIAL_SIZE if c is None else float(c)
+    d = (pred - target).abs().sum(-1)
+    rho = (abs(alpha) - 2) / alpha * (((d / c) ** 2 / abs(alpha - 2) + 1) ** (alpha / 2) - 1)
+    return (rho * (weight >= 0.5)).mean() * 1000.0

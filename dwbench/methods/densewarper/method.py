@@ -1,0 +1,310 @@
+"""``densewarper``: the paper's method behind the one method contract, its training task, and streaming.
+
+Pipeline per group (:mod:`.groups`): captured heatmaps of the M views (time-rank order) -> epipolar fusion
+(:mod:`.fusion`, no parameters) -> the M(M-1) Warpers of :class:`.model.DenseWarperModel` -> windowed
+soft-argmax per (view, frame) -> DLT of the M views at each output frame (world mm).
+
+Options (``dwbench run --method densewarper --option KEY=VALUE``):
+``checkpoint`` (``dwbench train --method densewarper``; not needed for ``ablation=none|fusion``),
+``ablation`` ``none`` (replicated heatmaps triangulated) | ``fusion`` (fused maps, no Warper) | ``full``,
+``grouping`` ``block`` (the paper's groups) | ``sliding`` (each capture with the latest of every view),
+``stream`` (run the sliding window capture by capture with cached heatmaps and time it),
+``fusion`` / ``lam`` (for the ablations without a checkpoint; a checkpoint brings its own),
+``weighted`` (weight the DLT by heatmap peaks; default off like the official code), ``batch`` (groups per
+forward).
+
+Training (:class:`DenseWarperTask`): block groups of the train split under the same schedule (interval or
+window), every ``group_stride``-th group (official: 20), batch 4, Adam 1e-3 (the paper's table; the official
+code uses 1e-4), robust 2D loss (Barron, reference-implementation.md §1.4) on the soft-argmax of every warped
+(view, frame) heatmap against the GT joint of that frame projected into that view's crop
+(``loss_target=own-frame`` reproduces the official code's supervision with the view's own frame, §7.1).
+Validation: root-relative MPJPE of the method on every ``val_stride``-th block group of the test split (the
+official code validates on the test set too).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ...data.store import open_store
+from ...errors import DwbenchError
+from ...train import check_compatible, load_model_file
+from .. import register
+from ..base import Method
+from .groups import (Group, decode_targets, group_inputs, output_frames_of, schedule_groups, target_keypoints)
+from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per_group
+
+METHOD = "densewarper"
+# The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
+CPU_ARCH = {"channels": 16, "blocks": 2, "offset_stride": 4}
+OFFICIAL_ARCH = {"channels": 128, "blocks": 20, "offset_stride": 1}
+
+
+def _bool(value) -> bool:
+    if isinstance(value, bool):
+        return value
+    if str(value).lower() in ("1", "true", "yes", "on"):
+        return True
+    if str(value).lower() in ("0", "false", "no", "off", "none"):
+        return False
+    raise DwbenchError(f"{METHOD}: expected true/false, got {value!r}")
+
+
+def schedule_key(schedule) -> dict:
+    """What a checkpoint must match: the schedule kind, interval and window it was trained for."""
+    return {"schedule_kind": schedule.kind, "interval": int(schedule.interval),
+            "window": None if schedule.window is None else int(schedule.window), "n_views": int(schedule.n_views)}
+
+
+def load_densewarper(checkpoint, schedule=None) -> tuple[DenseWarperModel, dict]:
+    """A trained model from a training folder or ``model.pt``; refused if trained for another schedule."""
+    blob = load_model_file(checkpoint, METHOD)
+    if schedule is not None:
+        check_compatible(blob["config"], schedule_key(schedule), Path(checkpoint))
+    arch = blob["config"]["arch"]
+    model = DenseWarperModel(**arch)
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as e:
+        raise DwbenchError(f"checkpoint does not fit its recorded architecture: {str(e).splitlines()[0]}",
+                           checkpoint) from None
+    return model.eval(), blob["config"]
+
+
+@register(METHOD)
+class DenseWarper(Method):
+    """Epipolar fusion + per-temporal-mode deformable Warpers + triangulation (ICLR 2026)."""
+
+    label = "DenseWarper"
+    learned = True
+    inputs = ("sparse",)
+    predicts_subset = True
+    defaults: dict[str, Any] = {"ablation": "full", "grouping": "block", "stream": False, "fusion": "paper",
+                                "lam": 0.5, "weighted": False, "batch": 8}
+    train_defaults: dict[str, Any] = {"epochs": 3, "batch_size": 4, "lr": 1e-3, "lr_milestones": [2],
+                                      "lr_gamma": 0.2, "checkpoint_every": 25}
+
+    def __init__(self, **options):
+        ablation = options.get("ablation") or "full"
+        if ablation not in ABLATIONS:
+            raise DwbenchError(f"{METHOD}: ablation must be one of {', '.join(ABLATIONS)}, got {ablation!r}")
+        if ablation != "full" and options.get("checkpoint") is None:
+            options = {**options, "checkpoint": ""}  # no learned part is used: nothing to load
+        super().__init__(**options)
+        self.stream = _bool(self.options["stream"])
+        self.grouping = "sliding" if self.stream else self.options["grouping"]
+        self._model: DenseWarperModel | None = None
+        self._config: dict | None = None
+        self._latency_ms: list[float] = []
+        self._n_groups = 0
+
+    # -- model --------------------------------------------------------------------------------
+    def model_for(self, schedule, n_joints: int, heatmap_size: int) -> DenseWarperModel:
+        if self._model is None:
+            if self.options["ablation"] == "full":
+                self._model, self._config = load_densewarper(self.options["checkpoint"], schedule)
+                self._model.ablation = "full"
+            else:
+                fusion = self.options["fusion"]
+                if fusion not in FUSIONS:
+                    raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
+                self._model = DenseWarperModel(n_views=schedule.n_views, n_joints=n_joints,
+                                               heatmap_size=heatmap_size, lam=float(self.options["lam"]),
+                                               fusion=fusion, ablation=self.options["ablation"],
+                                               **CPU_ARCH).eval()
+        return self._model
+
+    # -- the contract -------------------------------------------------------------------------
+    def predict(self, seq, source: str, schedule, frames=None) -> np.ndarray:
+        """Poses (N, J, 3) world mm at ``schedule.output_frames`` (or at ``frames``, a subset of them: only the
+        groups that output those frames are computed)."""
+        wanted = np.asarray(schedule.output_frames if frames is None else frames, dtype=np.int64)
+        groups = schedule_groups(schedule, self.grouping)
+        if not groups:
+            raise DwbenchError(f"{seq.name}: no complete group of {schedule.n_views} captures")
+        # keep the groups that output a wanted frame (a frame output by two groups takes the later one)
+        owner = {}
+        for i, g in enumerate(groups):
+            for f in g.frames[g.targets]:
+                owner[int(f)] = i
+        missing = [int(f) for f in wanted if int(f) not in owner]
+        if missing:
+            raise DwbenchError(f"{seq.name}: densewarper outputs the capture frames of complete groups only; "
+                               f"frame {missing[0]} is not one ({len(missing)} such frames; use --output capture)")
+        keep = sorted({owner[int(f)] for f in wanted})
+        groups = [groups[i] for i in keep]
+        model = self.model_for(schedule, len(seq.gt3d[0]), seq.heatmap_size(source))
+        poses = self._stream(seq, source, groups, model) if self.stream else self._batch(seq, source, groups, model)
+        pos = {int(f): i for i, f in enumerate(output_frames_of(groups))}
+        return poses[[pos[int(f)] for f in wanted]]
+
+    def _batch(self, seq, source, groups: list[Group], model) -> np.ndarray:
+        out = []
+        bs = int(self.options["batch"])
+        with torch.no_grad():
+            for i in range(0, len(groups), bs):
+                chunk = groups[i:i + bs]
+                inp = group_inputs(seq, source, chunk, model.fusion, model.lam)
+                refined = model(inp.h, inp.fused)
+                out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, _bool(self.options["weighted"])))
+        self._n_groups += len(groups)
+        return np.concatenate(out)
+
+    def _stream(self, seq, source, groups: list[Group], model) -> np.ndarray:
+        """The sliding window capture by capture: one group, one forward, one pose per new capture.
+
+        Heatmaps are read and fused per capture here, as a live system would; per-capture latency (heatmap
+        read + fusion + warps + triangulation) is recorded for :meth:`describe`.
+        """
+        out = []
+        with torch.no_grad():
+            for g in groups:
+                t0 = time.perf_counter()
+                inp = group_inputs(seq, source, [g], model.fusion, model.lam)
+                refined = model(inp.h, inp.fused)
+                out.append(decode_targets(refined, [g], inp.affines, seq.cameras, _bool(self.options["weighted"])))
+                self._latency_ms.append((time.perf_counter() - t0) * 1000.0)
+        self._n_groups += len(groups)
+        return np.concatenate(out)
+
+    def describe(self) -> dict[str, Any]:
+        d = super().describe()
+        d["options"].pop("checkpoint", None) if not d["options"].get("checkpoint") else None
+        if self._model is not None:
+            d["params"] = count_params(self._model) if self.options["ablation"] == "full" else 0
+            d["flops_per_group"] = flops_per_group(self._model) if self.options["ablation"] == "full" else 0
+            d["arch"] = self._model.config()
+            d["size_mb"] = d["params"] * 4 / 2 ** 20
+        if self._latency_ms:
+            lat = np.asarray(self._latency_ms)
+            d["latency_ms"] = float(np.median(lat))
+            d["latency_p95_ms"] = float(np.percentile(lat, 95))
+            d["poses_per_second"] = float(1000.0 / lat.mean())
+            d["realtime_factor_4x50fps"] = d["poses_per_second"] / 200.0
+        return d
+
+    @classmethod
+    def train_task(cls, store, **options) -> "DenseWarperTask":
+        return DenseWarperTask(store, **options)
+
+
+class DenseWarperTask:
+    """:class:`dwbench.train.TrainTask` of ``densewarper`` (see the module doc).
+
+    Args:
+        store: path of a store with heatmaps (``--heatmaps params`` or ``dense``) and a ``train`` split.
+        source: the 2D source whose heatmaps are used.
+        input: must be ``sparse``; ``interval`` K or ``window`` X (non-uniform, with ``seed``).
+        arch: ``cpu`` (default), ``official``, or explicit ``channels``/``blocks``/``offset_stride``.
+        fusion, lam: which fused maps the Warpers learn from (paper formula by default).
+        group_stride: use every n-th training group (official 20); val_stride: every n-th test group.
+        loss_target: ``target-frame`` (default) or ``own-frame`` (official code's supervision).
+        max_val_sequences: validate on at most this many test sequences.
+    """
+
+    method = METHOD
+
+    def __init__(self, store, *, source: str = "gt", input: str = "sparse", interval=1, window=None, seed=0,
+                 arch: str = "cpu", channels=None, blocks=None, offset_stride=None, fusion: str = "paper",
+                 lam=0.5, group_stride=20, val_stride=64, loss_target: str = "target-frame",
+                 max_val_sequences=4, **unknown):
+        from ...schedule import make_schedule
+
+        if unknown:
+            raise DwbenchError(f"{METHOD} training has no option {sorted(unknown)[0]!r}")
+        if input != "sparse":
+            raise DwbenchError(f"{METHOD} is trained on sparse interleaved input (--input sparse), not {input!r}")
+        if arch not in ("cpu", "official"):
+            raise DwbenchError(f"{METHOD}: arch must be cpu or official, got {arch!r}")
+        if loss_target not in ("target-frame", "own-frame"):
+            raise DwbenchError(f"{METHOD}: loss_target must be target-frame or own-frame, got {loss_target!r}")
+        if fusion not in FUSIONS:
+            raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
+        self.store_path = str(store)
+        self.store = open_store(store)
+        self.source = source
+        self.interval = 1 if interval is None else int(interval)
+        self.window = None if window in (None, "", "None") else int(window)
+        self.seed = int(seed or 0)
+        base = dict(CPU_ARCH if arch == "cpu" else OFFICIAL_ARCH)
+        for k, v in (("channels", channels), ("blocks", blocks), ("offset_stride", offset_stride)):
+            if v is not None:
+                base[k] = int(v)
+        self.loss_target, self.group_stride, self.val_stride = loss_target, int(group_stride), int(val_stride)
+        names = self.store.sequence_names(split="train")
+        if not names:
+            raise DwbenchError("the store has no train split to train on", self.store_path)
+        first = self.store.sequence(names[0])
+        if not first.has_heatmaps(source):
+            raise DwbenchError(f"source {source!r} has no heatmaps: prepare with --heatmaps params or dense",
+                               self.store_path)
+        self.size = first.heatmap_size(source)
+        self.arch = {"n_views": self.store.n_views, "n_joints": len(self.store.joint_names),
+                     "heatmap_size": self.size, "lam": float(lam), "fusion": fusion, **base}
+        kind = "nonuniform" if self.window else "interleaved"
+
+        def schedule_for(seq):
+            return make_schedule(kind, seq.n_frames, self.store.n_views, interval=self.interval,
+                                 window=self.window, seed=self.seed, fps=seq.fps)
+
+        self._schedule_for = schedule_for
+        self.items: list[tuple[str, Group]] = []
+        for name in names:
+            seq = self.store.sequence(name)
+            gs = schedule_groups(schedule_for(seq), "block")
+            self.items += [(name, g) for g in gs[::self.group_stride]]
+        self.val_names = self.store.sequence_names(split="test")[:int(max_val_sequences)] or names[:1]
+        self.key = schedule_key(schedule_for(first))
+
+    def config(self) -> dict:
+        return {**self.key, "arch": self.arch, "source": self.source, "group_stride": self.group_stride,
+                "loss_target": self.loss_target}
+
+    def build_model(self) -> DenseWarperModel:
+        return DenseWarperModel(**self.arch)
+
+    def n_items(self) -> int:
+        return len(self.items)
+
+    def batch(self, indices: np.ndarray):
+        by_seq: dict[str, list[Group]] = {}
+        for i in indices:
+            name, g = self.items[int(i)]
+            by_seq.setdefault(name, []).append(g)
+        hs, fused, kps, ws = [], [], [], []
+        for name, groups in by_seq.items():
+            seq = self.store.sequence(name)
+            inp = group_inputs(seq, self.source, groups, self.arch["fusion"], self.arch["lam"])
+            kp, w = target_keypoints(seq, groups, inp.affines, self.size, self.loss_target)
+            hs.append(inp.h), fused.append(inp.fused), kps.append(torch.from_numpy(kp)), ws.append(torch.from_numpy(w))
+        return torch.cat(hs), torch.cat(fused), torch.cat(kps), torch.cat(ws)
+
+    def loss(self, model: DenseWarperModel, batch) -> torch.Tensor:
+        from .decode import joint_2d_smooth_loss, soft_argmax_windowed
+
+        h, fused, kp, w = batch
+        refined = model(h, fused)
+        M = h.shape[1]
+        off = ~torch.eye(M, dtype=torch.bool)                            # only warped (view, frame) entries
+        coords, _ = soft_argmax_windowed(refined[:, off])
+        return joint_2d_smooth_loss(coords, kp[:, off], w[:, off], heatmap_size=self.size)
+
+    def validate(self, model: DenseWarperModel) -> dict:
+        from ...metrics import mpjpe_root_relative
+
+        errors = []
+        for name in self.val_names:
+            seq = self.store.sequence(name)
+            groups = schedule_groups(self._schedule_for(seq), "block")[::self.val_stride]
+            for i in range(0, len(groups), 8):
+                chunk = groups[i:i + 8]
+                inp = group_inputs(seq, self.source, chunk, self.arch["fusion"], self.arch["lam"])
+                pred = decode_targets(model(inp.h, inp.fused), chunk, inp.affines, seq.cameras)
+                gt = seq.gt3d[output_frames_of(chunk)]
+                errors.append(mpjpe_root_relative(pred, gt, root=self.store.root_joint))
+        return {"val_mpjpe_mm": float(np.concatenate(errors).mean())} if errors else {}

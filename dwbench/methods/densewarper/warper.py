@@ -1,0 +1,193 @@
+"""The Warper: one temporal mode's network that deforms a view's own heatmap toward a missing frame.
+
+Paper §Method 4 and reference-implementation.md §3. For view ``v`` and a frame slot ``n`` that view ``v``
+did not capture::
+
+    Φ = Ĥ_v^n − h_v                               (fused minus own heatmap, (B, J, H, W))
+    f = ResBlocks(Φ)                              (3x3 BasicBlocks, J -> C channels)
+    o_d = Conv3x3_dilation=d(f), d in (3, 6, 12, 18, 24)      (18·J offset channels each)
+    H̃_v^n = mean_d DeformConv3x3_d(h_v, o_d)      (J deformable groups, J x J x 3 x 3 weight each)
+
+The warp reads the OWN heatmap ``h_v`` (not Φ), as in the official code; the output is the plain mean of
+the five branches (official ``0.2 * sum``; the paper writes a sum, which only rescales the heatmap).
+
+Initialisation differs from the official code on purpose: offset convs are zero and every deformable
+weight is the identity at the centre tap, so an untrained Warper returns ``h_v`` exactly and training
+starts from the fusion-free own heatmap.
+
+``offset_stride`` s > 1 is the cheap CPU option of cpu-budget.md: features are average-pooled by s,
+offsets predicted there with dilations ``max(1, round(d / s))`` (the same reach in heatmap px) and
+upsampled bilinearly to the heatmap size (offsets stay in heatmap px).
+
+Two implementations share one parameter set (:class:`WarperParams`): :class:`WarperReference` (per branch,
+per tap, as the official code) and :class:`Warper` (per branch, all 9 taps of every joint in one
+``grid_sample`` read straight from the offset conv's output, whose weights are pre-permuted and scaled so
+it emits the normalised grid; the branch mean folded into the deformable weights). Stacking the five
+branches into a single ``grid_sample`` call was measured slower: it needs a full copy of the grid.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ...errors import DwbenchError
+from .deform import deform_conv2d_reference, tap_base
+
+DILATIONS = (3, 6, 12, 18, 24)
+
+
+class BasicBlock(nn.Module):
+    """ResNet basic block conv3x3-BN-ReLU-conv3x3-BN + skip, ReLU; (B, C_in, H, W) -> (B, C_out, H, W).
+
+    A 1x1 conv + BN projects the skip when ``C_in != C_out`` (the official first block J -> C).
+    """
+
+    def __init__(self, c_in: int, c_out: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(c_in, c_out, 3, padding=1, bias=False)
+        self.bn1 = nn.BatchNorm2d(c_out)
+        self.conv2 = nn.Conv2d(c_out, c_out, 3, padding=1, bias=False)
+        self.bn2 = nn.BatchNorm2d(c_out)
+        self.skip = (nn.Sequential(nn.Conv2d(c_in, c_out, 1, bias=False), nn.BatchNorm2d(c_out))
+                     if c_in != c_out else nn.Identity())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = F.relu(self.bn1(self.conv1(x)))
+        return F.relu(self.bn2(self.conv2(y)) + self.skip(x))
+
+
+class WarperParams(nn.Module):
+    """The parameters of one Warper and its offset prediction (shared by both implementations).
+
+    Args:
+        n_joints: J, heatmap channels (one deformable group per joint).
+        channels: C, width of the residual blocks (official 128).
+        blocks: number of BasicBlocks (official 20).
+        dilations: dilation of each offset/warp branch in heatmap px.
+        offset_stride: s, resolution divisor of the offset prediction (1 = faithful).
+    """
+
+    def __init__(self, n_joints: int, channels: int = 32, blocks: int = 4,
+                 dilations: tuple[int, ...] = DILATIONS, offset_stride: int = 1):
+        super().__init__()
+        if n_joints < 1 or channels < 1 or blocks < 1 or offset_stride < 1 or not dilations:
+            raise DwbenchError(f"Warper: n_joints, channels, blocks, offset_stride must be >= 1 and dilations "
+                               f"non-empty, got {n_joints}, {channels}, {blocks}, {offset_stride}, {dilations}")
+        self.n_joints, self.channels, self.blocks = n_joints, channels, blocks
+        self.dilations = tuple(int(d) for d in dilations)
+        self.offset_stride = int(offset_stride)
+        self.features = nn.Sequential(*[BasicBlock(n_joints if i == 0 else channels, channels)
+                                        for i in range(blocks)])
+        s = self.offset_stride
+        self.offset_dilations = tuple(max(1, round(d / s)) for d in self.dilations)
+        self.offset_convs = nn.ModuleList(nn.Conv2d(channels, 18 * n_joints, 3, padding=d, dilation=d, bias=False)
+                                          for d in self.offset_dilations)
+        for conv in self.offset_convs:
+            nn.init.zeros_(conv.weight)
+        w = torch.zeros(len(self.dilations), n_joints, n_joints, 3, 3)
+        w[:, torch.arange(n_joints), torch.arange(n_joints), 1, 1] = 1.0
+        self.deform_weight = nn.Parameter(w)  # (D, J_out, J_in, 3, 3)
+
+    def config(self) -> dict:
+        return {"n_joints": self.n_joints, "channels": self.channels, "blocks": self.blocks,
+                "dilations": list(self.dilations), "offset_stride": self.offset_stride}
+
+    def _check(self, phi: torch.Tensor, x: torch.Tensor) -> None:
+        if phi.dim() != 4 or phi.shape != x.shape or phi.shape[1] != self.n_joints:
+            raise DwbenchError(f"Warper: Φ and x must both be (B, {self.n_joints}, H, W), "
+                               f"got {tuple(phi.shape)} and {tuple(x.shape)}")
+
+    def pooled_features(self, phi: torch.Tensor) -> torch.Tensor:
+        """Residual features of Φ (B, J, H, W) -> (B, C, H/s, W/s)."""
+        f = self.features(phi)
+        if self.offset_stride > 1:
+            f = F.avg_pool2d(f, self.offset_stride, ceil_mode=True)
+        return f
+
+    def upsample(self, o: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """Offsets from the pooled map to heatmap resolution (identity when s = 1)."""
+        if self.offset_stride == 1:
+            return o
+        return F.interpolate(o, size=size, mode="bilinear", align_corners=False)
+
+
+class WarperReference(WarperParams):
+    """Straightforward Warper: each branch's offsets, then a per-tap deformable conv (tests, benchmarks)."""
+
+    def forward(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Φ (B, J, H, W) fused − own, x (B, J, H, W) own heatmap -> warped heatmap (B, J, H, W)."""
+        self._check(phi, x)
+        f = self.pooled_features(phi)
+        outs = []
+        for d, conv, w in zip(self.dilations, self.offset_convs, self.deform_weight):
+            o = self.upsample(conv(f), x.shape[2:])
+            outs.append(deform_conv2d_reference(x, o, w, dilation=d, padding=d, deformable_groups=self.n_joints))
+        return torch.stack(outs).mean(0)
+
+
+class Warper(WarperParams):
+    """Fast Warper, same parameters and output as :class:`WarperReference` (to float rounding).
+
+    The offset convs' output channels are permuted (and scaled) at call time so they emit, per joint,
+    normalised ``(x, y)`` grid offsets directly; the undeformed tap grid is added in place, and each
+    branch's grid is a strided view read by ``grid_sample`` without a transpose copy (one call per
+    branch for all joints and taps, then one (J, 9J) matmul per branch).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._base_cache: dict = {}
+        self._up_cache: dict = {}
+
+    def _upsample(self, o: torch.Tensor, H: int, W: int) -> torch.Tensor:
+        """:meth:`upsample` as two small matmuls (bilinear is separable): ``F.interpolate`` on these
+        306-channel maps spent most of its time in an internal layout copy (measured ~5x slower)."""
+        if self.offset_stride == 1:
+            return o
+        h, w = o.shape[-2:]
+        key = ("up", h, w, H, W, o.device, o.dtype)
+        if key not in self._up_cache:
+            def lin(n_in: int, n_out: int) -> torch.Tensor:  # (n_out, n_in) rows = F.interpolate weights
+                eye = torch.eye(n_in, dtype=o.dtype, device=o.device)[None]
+                return F.interpolate(eye, size=n_out, mode="linear", align_corners=False)[0].T.contiguous()
+            self._up_cache = {key: (lin(h, H), lin(w, W))}
+        Uh, Uw = self._up_cache[key]
+        return Uh @ o @ Uw.T
+
+    def _base(self, H: int, W: int, device, dtype) -> torch.Tensor:
+        """Normalised undeformed grid (D, 2 [x, y], 9, H, W) for every branch."""
+        key = (H, W, device, dtype)
+        if key not in self._base_cache:
+            scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)], dtype=dtype, device=device)
+            bases = [tap_base(3, 3, H, W, d, d, device, dtype).flip(-1) * scale - 1.0 for d in self.dilations]
+            self._base_cache = {key: torch.stack(bases).permute(0, 4, 1, 2, 3).contiguous()}
+        return self._base_cache[key]
+
+    def forward(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Φ (B, J, H, W) fused − own, x (B, J, H, W) own heatmap -> warped heatmap (B, J, H, W)."""
+        self._check(phi, x)
+        B, J, H, W = x.shape
+        D = len(self.dilations)
+        f = self.pooled_features(phi)
+        # Official channel j*18 + 2k + c (c: 0 = dy, 1 = dx) -> ours j*18 + c'*9 + k with c' 0 = x, 1 = y,
+        # scaled to grid_sample's normalised units, so the conv output is the grid in (J, 2, 9, H, W) order.
+        scale = x.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
+        base = self._base(H, W, x.device, x.dtype)
+        wt_all = self.deform_weight / D  # (D, J_out, J_in, 3, 3): the branch mean folded into the weights
+        out = None
+        for conv, b, w in zip(self.offset_convs, base, wt_all):
+            wo = conv.weight.view(J, 9, 2, -1).flip(2).transpose(1, 2) * scale.view(1, 2, 1, 1)
+            o = F.conv2d(f, wo.reshape(18 * J, *conv.weight.shape[1:]), padding=conv.padding,
+                         dilation=conv.dilation)
+            # In place: neither conv nor matmul keeps its output for backward.
+            grid = self._upsample(o, H, W).view(B, J, 2, 9, H, W).add_(b)
+            # (B*J, 9*H, W, 2) as a strided view: grid_sample reads strided coordinates, and stacking the
+            # five branches for one call would cost a full copy of the grid (measured slower).
+            grid = grid.view(B * J, 2, 9 * H, W).permute(0, 2, 3, 1)
+            smp = F.grid_sample(x.reshape(B * J, 1, H, W), grid, mode="bilinear", padding_mode="zeros",
+                                align_corners=True)  # (B*J, 1, 9*H, W) = (B, J_in*9, H*W)
+            y = w.reshape(J, J * 9) @ smp.view(B, J * 9, H * W)
+            out = y if out is None else out + y
+        return out.view(B, J, H, W)
