@@ -425,6 +425,21 @@ def bench_cmd(quick, benchmarks_dir, only, timeout_s):
                           indent=2))
 
 
+@cli.command("demo", epilog="""\b
+Example:
+  dwbench demo --out demo_out
+Rerunning continues where it stopped (finished runs are kept, trainings resume).""")
+@click.option("--out", default="demo_out", show_default=True, type=click.Path(file_okay=False),
+              help="Folder for the store, trainings, runs, tables and figures.")
+@click.option("--max-frames", type=int, default=None, help="Use only the first N frames of each sample clip.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def demo_cmd(out, max_frames, quiet):
+    """Prepare the embedded sample, train briefly, run every method, report (tables + figures)."""
+    from .demo import run_demo
+
+    run_demo(out, max_frames=max_frames, quiet=quiet, echo=click.echo)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: click usage errors also become one line and exit status 2."""
     try:
