@@ -101,6 +101,8 @@ def load_config(path: str | os.PathLike) -> dict:
         config = yaml.safe_load(path.read_text())
     except OSError as e:
         raise DwbenchError(f"cannot read the sweep configuration: {e.strerror}", path) from None
+    except UnicodeDecodeError:
+        raise DwbenchError("cannot read the sweep configuration: not UTF-8 text", path) from None
     except yaml.YAMLError as e:
         raise DwbenchError(f"not valid YAML: {str(e).splitlines()[0]}", path) from None
     if not isinstance(config, dict) or "grid" not in config:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import re
+import zipfile
 import warnings
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -28,7 +29,7 @@ def load_motion(path: str | os.PathLike) -> dict[str, np.ndarray]:
     p = Path(path)
     try:
         z = np.load(p)
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise DwbenchError(f"cannot read the motion file: {e}", p) from None
     with z:
         keys = sorted(k[: -len("/rel")] for k in z.files if k.endswith("/rel"))

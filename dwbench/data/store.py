@@ -58,6 +58,9 @@ def open_store(path: str | os.PathLike) -> "Store":
     try:
         f = h5py.File(p, "r")
     except OSError as e:
+        if "unable to lock file" in str(e):  # HDF5 file locking: another process has it open for writing
+            raise DwbenchError("the store is open for writing in another process (HDF5 file lock); retry when it "
+                               "has finished", p) from None
         raise DwbenchError(f"cannot read the HDF5 file (truncated or corrupt?): {e}", p) from None
     try:
         schema = _str(f.attrs["schema"]) if "schema" in f.attrs else None
@@ -93,12 +96,30 @@ class Store:
         self.joint_parents: list[int] = json.loads(_str(a["joint_parents"]))
         self.root_joint: int = int(a["root_joint"])
         self.provenance: dict = json.loads(_str(a.get("provenance", "{}")))
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise DwbenchError(f"frame rate must be positive, got {self.fps} Hz", self.path)
+        if self.n_views < 1 or len(self.joint_names) != len(self.joint_parents):
+            raise DwbenchError(f"{self.n_views} views, {len(self.joint_names)} joint names and "
+                               f"{len(self.joint_parents)} joint parents do not describe a store", self.path)
         self._meta: dict[str, dict] = {}
         for subject in sorted(f.get("sequences", {})):
             for seq in sorted(f["sequences"][subject]):
                 g = f["sequences"][subject][seq]
                 self._meta[f"{subject}/{seq}"] = {k: _str(g.attrs[k]) for k in ("subject", "action", "split")}
+                self._check_shapes(f"{subject}/{seq}", g)
         self._cache: dict[str, Sequence] = {}
+
+    def _check_shapes(self, name: str, g: h5py.Group) -> None:
+        """Shapes only (no data read): a store edited by hand must fail here, not deep inside a method."""
+        V, J, T = self.n_views, len(self.joint_names), int(g.attrs["n_frames"])
+        want = {"gt3d": (T, J, 3), "cameras/K": (V, 3, 3), "cameras/R": (V, 3, 3), "cameras/t": (V, 3)}
+        for src in g.get("sources", {}):
+            want.update({f"sources/{src}/keypoints": (V, T, J, 2), f"sources/{src}/confidence": (V, T, J)})
+        for key, shape in want.items():
+            if key not in g or g[key].shape != shape:
+                got = g[key].shape if key in g else "nothing"
+                raise DwbenchError(f"{name}/{key} must be {shape} (V={V} views, T={T} frames, J={J} joints), "
+                                   f"got {got}", self.path)
 
     def sequence_names(self, split: str | None = None, subjects: Iterable[str] | None = None,
                        actions: Iterable[str] | None = None) -> list[str]:
@@ -167,9 +188,12 @@ class Sequence:
             K, R, t, dist, size = (c[k][()] for k in ("K", "R", "t", "dist", "image_size"))
             model = _str(c.attrs["dist_model"])
             names = json.loads(_str(c.attrs["names"]))
-            self._cameras = [Camera(K=K[v], R=R[v], t=t[v], dist=dist[v], dist_model=model,
-                                    image_size=(int(size[v, 0]), int(size[v, 1])), name=names[v])
-                             for v in range(len(K))]
+            try:
+                self._cameras = [Camera(K=K[v], R=R[v], t=t[v], dist=dist[v], dist_model=model,
+                                        image_size=(int(size[v, 0]), int(size[v, 1])), name=names[v])
+                                 for v in range(len(K))]
+            except DwbenchError as e:
+                raise DwbenchError(f"{self.name}: {e.message}", self._store.path) from None
         return self._cameras
 
     @property
@@ -201,7 +225,10 @@ class Sequence:
 
     def keypoints(self, source: str) -> tuple[np.ndarray, np.ndarray]:
         """2D joints (V, T, J, 2) px in the original images, and confidence (V, T, J) in [0, 1]."""
-        return self._read_small(source, "keypoints"), self._read_small(source, "confidence")
+        kp = self._read_small(source, "keypoints")
+        if not np.isfinite(kp).all():  # the writer never stores these: a damaged or hand-edited store
+            raise DwbenchError(f"{self.name}: source {source!r} has NaN or inf keypoints", self._store.path)
+        return kp, self._read_small(source, "confidence")
 
     def heatmap_mode(self, source: str) -> str:
         """``none``, ``dense`` or ``params``."""
@@ -316,6 +343,25 @@ def _create(g: h5py.Group, name: str, data: np.ndarray) -> h5py.Dataset:
                             compression_opts=4, shuffle=True)
 
 
+def _part_bytes(seq: SequenceData, heatmaps: dict[str, SourceHeatmaps]) -> int:
+    """Upper bound of a part's size in bytes: every array uncompressed (dense heatmaps as float16)."""
+    V, T, J = seq.n_views, seq.n_frames, seq.gt3d.shape[1]
+    n = 4 * T * J * 3 + len(seq.sources) * 4 * V * T * J * 3
+    for hm in heatmaps.values():
+        n += 4 * V * T * 6 + (4 * V * T * J * 8 if hm.params is not None else 0)
+        n += 2 * V * T * J * hm.size * hm.size if hm.mode == "dense" else 0
+    return n
+
+
+def _check_free_space(folder: Path, n_bytes: int) -> None:
+    """Refuse a write that cannot fit: libhdf5 can crash the process (segfault) when the disk fills mid-write."""
+    free = shutil.disk_usage(folder).free
+    need = int(n_bytes) + (1 << 20)
+    if free < need:
+        raise DwbenchError(f"not enough free space on the device: about {need / 2**20:.1f} MiB needed, "
+                           f"{free / 2**20:.1f} MiB free", folder)
+
+
 def _part_name(seq_name: str) -> str:
     return seq_name.replace("/", "__") + ".h5"
 
@@ -338,9 +384,8 @@ class StoreWriter:
             raise DwbenchError("output folder does not exist", folder)
         self.parts_dir = self.out.with_name(self.out.name + ".parts")
         self.partial = self.out.with_name(self.out.name + ".partial")
-        try:
-            self.parts_dir.mkdir(exist_ok=True)
-            probe = self.parts_dir / ".write-probe"
+        try:  # probe beside the output: <out>.parts/ only appears with the first part written
+            probe = folder / f".{self.out.name}.write-probe"
             probe.write_bytes(b"")
             probe.unlink()
         except OSError as e:
@@ -354,6 +399,8 @@ class StoreWriter:
         self._discard_foreign_parts()
 
     def _discard_foreign_parts(self) -> None:
+        if not self.parts_dir.is_dir():
+            return
         for p in sorted(self.parts_dir.iterdir()):
             keep = False
             if p.suffix == ".h5":
@@ -364,6 +411,14 @@ class StoreWriter:
                     keep = False
             if not keep:
                 p.unlink() if p.is_file() else shutil.rmtree(p)
+
+    def abandon(self) -> None:
+        """After a failed write: drop partial ``.tmp`` parts, and ``<out>.parts/`` if no complete part is left
+        (complete parts stay for the rerun to reuse)."""
+        for p in self.parts_dir.glob("*.tmp"):
+            p.unlink(missing_ok=True)
+        if self.parts_dir.is_dir() and not any(self.parts_dir.iterdir()):
+            self.parts_dir.rmdir()
 
     def has_part(self, seq_name: str) -> bool:
         """Whether a complete part of ``seq_name`` with this key exists; if so it goes into the store as is."""
@@ -379,11 +434,17 @@ class StoreWriter:
             raise DwbenchError(f"{seq.name}: {seq.n_views} cameras, the store has {self.attrs['n_views']} views")
         final = self.parts_dir / _part_name(seq.name)
         tmp = final.with_suffix(".h5.tmp")
-        with h5py.File(tmp, "w", track_order=False) as f:
-            f.attrs["part_key"] = self.part_key
-            f.attrs["name"] = seq.name
-            self._write_group(f.create_group("seq"), seq, heatmaps or {})
-        os.replace(tmp, final)
+        _check_free_space(self.out.parent, _part_bytes(seq, heatmaps or {}))
+        try:
+            self.parts_dir.mkdir(exist_ok=True)
+            with h5py.File(tmp, "w", track_order=False) as f:
+                f.attrs["part_key"] = self.part_key
+                f.attrs["name"] = seq.name
+                self._write_group(f.create_group("seq"), seq, heatmaps or {})
+            os.replace(tmp, final)
+        except BaseException:
+            self.abandon()
+            raise
         self._names.append(seq.name)
 
     def _write_group(self, g: h5py.Group, seq: SequenceData, heatmaps: dict[str, SourceHeatmaps]) -> None:
@@ -453,6 +514,8 @@ class StoreWriter:
             raise DwbenchError("no sequences to write", self.out)
         if self.partial.exists():
             self.partial.unlink()
+        _check_free_space(self.out.parent, sum((self.parts_dir / _part_name(n)).stat().st_size
+                                               for n in set(self._names)))
         with h5py.File(self.partial, "w") as f:
             for k in ("schema", "schema_version", "dataset", "fps", "joint_names", "joint_parents", "root_joint",
                       "n_views", "provenance"):

@@ -35,7 +35,7 @@ def load_pickle(path: str | Path):
     try:
         with open(path, "rb") as f:
             return pickle.load(f, encoding="latin1")
-    except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, ValueError, IndexError) as e:
+    except Exception as e:  # junk bytes make the unpickler raise almost anything (KeyError, OverflowError, ...)
         raise DwbenchError(f"cannot read pickle ({type(e).__name__}: {e})", path) from None
 
 

@@ -48,6 +48,8 @@ def _dict_item(z: dict, key: str, path) -> dict:
         d = None
     if not isinstance(d, dict):
         raise DwbenchError(f"not a VideoPose3D file: {key!r} is not a pickled dict", path)
+    if key != "metadata" and not all(isinstance(k, str) for k in d):
+        raise DwbenchError(f"not a VideoPose3D file: {key!r} must map subject names (str) to actions", path)
     return d
 
 
@@ -80,7 +82,10 @@ def detect_layout(metadata: dict, path: str | Path, n_joints: int) -> str:
 def _canonical(actions: dict, path) -> dict[tuple[str, int], str]:
     out = {}
     for raw in actions:
-        key = split_action(re.sub(r"\s+", " ", str(raw)))
+        try:
+            key = split_action(re.sub(r"\s+", " ", str(raw)))
+        except DwbenchError as e:
+            raise DwbenchError(e.message, path) from None
         if key in out:
             raise DwbenchError(f"actions {out[key]!r} and {raw!r} both map to {key[0]}_{key[1]}", path)
         out[key] = raw

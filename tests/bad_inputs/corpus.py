@@ -1,0 +1,639 @@
+"""The bad-input corpus: each case writes its bad file(s) into a fresh folder and names the command to run.
+
+A case is a function ``(tmp: Path, ctx: Context) -> Case`` registered with :func:`case`; ``ctx`` holds good
+artefacts shared by every case (a small store, a run folder, a tiny trained model) so a case only breaks one
+thing. Nothing binary is committed: every bad file is written here, from numpy/h5py/scipy/pickle.
+
+Expected behaviour of every case (``tests/test_bad_inputs.py``): exit status 2, exactly one line on stderr that
+names the file and the problem (``Case.expect``, case-insensitive), no traceback, nothing at ``Case.out``.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import h5py
+import numpy as np
+
+CASES: dict[str, Callable] = {}
+
+
+@dataclass
+class Context:
+    """Good artefacts the cases start from (built once per test session).
+
+    store: a small sample store (S1 train, S9 test, 4 views, 40 frames each, GT 2D, no heatmaps).
+    run_dir: a `dwbench run` folder (triangulate, sparse, interval 2) on ``store``.
+    model_dir: an interp-mcc model trained for 4 steps at interval 2 (sync input).
+    """
+
+    store: Path
+    run_dir: Path
+    model_dir: Path
+
+
+@dataclass
+class Case:
+    """What to run and what must hold afterwards.
+
+    argv: arguments of ``dwbench`` (``dwbench.cli.main(argv)``).
+    expect: substrings that must all appear in the error line (case-insensitive): the file and the problem.
+    out: the output path that must not exist afterwards (None: the command writes nothing).
+    cleanup: called after the check (unmounts).
+    """
+
+    argv: list[str]
+    expect: tuple[str, ...]
+    out: Path | None = None
+    cleanup: Callable[[], None] | None = None
+    extra_absent: list[Path] = field(default_factory=list)
+
+
+class Unavailable(Exception):
+    """The sandbox cannot set up this case (e.g. no tmpfs mounts); the test skips with the reason."""
+
+
+def case(fn: Callable) -> Callable:
+    CASES[fn.__name__.removeprefix("case_")] = fn
+    return fn
+
+
+# -- helpers ------------------------------------------------------------------------------------------------
+
+def _copy_store(ctx: Context, tmp: Path, name: str = "bad.h5") -> Path:
+    p = tmp / name
+    shutil.copyfile(ctx.store, p)
+    return p
+
+
+def _first_sequence(f: h5py.File) -> h5py.Group:
+    subject = sorted(f["sequences"])[-1]  # S9: the test split `run` reads
+    return f["sequences"][subject][sorted(f["sequences"][subject])[0]]
+
+
+def _run(store: Path, out: Path, *extra: str) -> list[str]:
+    return ["run", "--store", str(store), "--method", "triangulate", "--input", "sparse", "--interval", "2",
+            "--out", str(out), *extra]
+
+
+def _poses32(T: int = 20, scale: float = 1e-3, seed: int = 0) -> np.ndarray:
+    """(T, 32, 3) poses in metres (VideoPose3D units) around a pelvis 0.9 m up."""
+    rng = np.random.default_rng(seed)
+    return ((rng.normal(size=(T, 32, 3)) * [150, 150, 300] + [0, 0, 900]) * scale).astype(np.float32)
+
+
+def _vp3d(tmp: Path, positions) -> Path:
+    p = tmp / "data_3d_h36m.npz"
+    np.savez(p, positions_3d=np.array(positions, dtype=object) if not isinstance(positions, np.ndarray)
+             else positions)
+    return p
+
+
+def _prepare_vp3d(p: Path, out: Path, *extra: str) -> list[str]:
+    return ["prepare", "h36m", "--positions-3d", str(p), "--quiet", "--heatmaps", "none", "--out", str(out), *extra]
+
+
+def _mount(target: Path, options: str) -> Callable[[], None]:
+    """Mount a tmpfs at ``target`` (root only); raise :class:`Unavailable` where the sandbox refuses."""
+    target.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(target)], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise Unavailable(f"cannot mount a tmpfs ({options}): {r.stderr.strip() or r.returncode}")
+    return lambda: subprocess.run(["umount", "-l", str(target)], capture_output=True)
+
+
+def _calibration(path: Path, R: np.ndarray, n: int = 14) -> None:
+    """A Skeletool camera.calibration of ``n`` cameras, the first with rotation ``R`` (3, 3)."""
+    lines = ["Skeletool Camera Calibration File V1.0"]
+    for i in range(n):
+        E = np.eye(4)
+        E[:3, :3] = R if i == 0 else np.eye(3)
+        E[:3, 3] = [0, 0, 4000]
+        K = np.array([[1500, 0, 1024, 0], [0, 1500, 1024, 0], [0, 0, 1, 0], [0, 0, 0, 1]], float)
+        lines += [f"name          {i}", "  sensor      10 10", "  size        2048 2048", "  animated    0",
+                  "  intrinsic   " + " ".join(f"{v:g}" for v in K.ravel()),
+                  "  extrinsic   " + " ".join(f"{v:g}" for v in E.ravel()), "  radial      0"]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _3dhp_root(tmp: Path, R: np.ndarray = np.eye(3), mat: dict | None = None) -> Path:
+    import scipy.io
+
+    seq = tmp / "mpi" / "S1" / "Seq1"
+    seq.mkdir(parents=True)
+    _calibration(seq / "camera.calibration", R)
+    if mat is None:
+        T = 5
+        a3, a2 = np.empty((14, 1), object), np.empty((14, 1), object)
+        for v in range(14):
+            a3[v, 0] = np.tile([0.0, 0.0, 4000.0], (T, 28))
+            a2[v, 0] = np.full((T, 56), 1024.0)
+        mat = {"annot2": a2, "annot3": a3}
+    scipy.io.savemat(seq / "annot.mat", mat)
+    return tmp / "mpi"
+
+
+def _motion_dir(tmp: Path, arrays: dict) -> Path:
+    d = tmp / "motion"
+    d.mkdir()
+    np.savez(d / "S9.npz", **arrays)
+    return d
+
+
+def _prepare_motion(d: Path, out: Path) -> list[str]:
+    return ["prepare", "motion", "--motion-dir", str(d), "--quiet", "--heatmaps", "none", "--max-frames", "20",
+            "--out", str(out)]
+
+
+# -- stores -------------------------------------------------------------------------------------------------
+
+@case
+def case_zero_byte_store(tmp, ctx):
+    p = tmp / "empty.h5"
+    p.write_bytes(b"")
+    return Case(["inspect", str(p)], ("empty.h5",))
+
+
+@case
+def case_truncated_store_inspect(tmp, ctx):
+    p = tmp / "cut.h5"
+    p.write_bytes(ctx.store.read_bytes()[: ctx.store.stat().st_size // 2])
+    return Case(["inspect", str(p)], ("cut.h5", "truncated"))
+
+
+@case
+def case_truncated_store_run(tmp, ctx):
+    p = tmp / "cut.h5"
+    p.write_bytes(ctx.store.read_bytes()[:4096])
+    return Case(_run(p, tmp / "out"), ("cut.h5", "truncated"), out=tmp / "out")
+
+
+@case
+def case_other_schema_version(tmp, ctx):
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "a") as f:
+        f.attrs["schema_version"] = 2
+    return Case(_run(p, tmp / "out"), ("bad.h5", "schema version"), out=tmp / "out")
+
+
+@case
+def case_hdf5_from_another_tool(tmp, ctx):
+    p = tmp / "other.h5"
+    with h5py.File(p, "w") as f:
+        f["data"] = np.zeros((3, 4))
+    return Case(["inspect", str(p)], ("other.h5", "not a dwbench store"))
+
+
+@case
+def case_text_file_as_store(tmp, ctx):
+    p = tmp / "notes.h5"
+    p.write_text("hello\n")
+    return Case(["train", "--method", "interp-mcc", "--store", str(p), "--quiet", "--out", str(tmp / "out")],
+                ("notes.h5",), out=tmp / "out")
+
+
+@case
+def case_store_is_a_folder(tmp, ctx):
+    (tmp / "dir.h5").mkdir()
+    return Case(_run(tmp / "dir.h5", tmp / "out"), ("dir.h5",), out=tmp / "out")
+
+
+@case
+def case_missing_store(tmp, ctx):
+    return Case(_run(tmp / "missing.h5", tmp / "out"), ("missing.h5",), out=tmp / "out")
+
+
+@case
+def case_store_nan_keypoints(tmp, ctx):
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "a") as f:
+        for subject in f["sequences"]:
+            for name in f["sequences"][subject]:
+                ds = f["sequences"][subject][name]["sources/gt/keypoints"]
+                kp = ds[()]
+                kp[:] = np.nan
+                ds[...] = kp
+    return Case(_run(p, tmp / "out"), ("bad.h5", "nan or inf keypoints"), out=tmp / "out")
+
+
+@case
+def case_store_zero_fps(tmp, ctx):
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "a") as f:
+        f.attrs["fps"] = 0.0
+    return Case(_run(p, tmp / "out"), ("bad.h5", "frame rate"), out=tmp / "out")
+
+
+@case
+def case_store_negative_fps(tmp, ctx):
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "a") as f:
+        f.attrs["fps"] = -50.0
+    return Case(["inspect", str(p)], ("bad.h5", "frame rate"))
+
+
+@case
+def case_store_views_mismatch(tmp, ctx):
+    """Cameras of 4 views but keypoints of 3."""
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "a") as f:
+        for subject in f["sequences"]:
+            for name in f["sequences"][subject]:
+                src = f["sequences"][subject][name]["sources/gt"]
+                kp, conf = src["keypoints"][()], src["confidence"][()]
+                del src["keypoints"], src["confidence"]
+                src["keypoints"], src["confidence"] = kp[:3], conf[:3]
+    return Case(_run(p, tmp / "out"), ("bad.h5", "keypoints must be (4,"), out=tmp / "out")
+
+
+@case
+def case_store_singular_camera(tmp, ctx):
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "a") as f:
+        cams = _first_sequence(f)["cameras"]
+        R = cams["R"][()]
+        R[0] = 0.0
+        cams["R"][...] = R
+    return Case(_run(p, tmp / "out"), ("bad.h5", "rotation"), out=tmp / "out")
+
+
+@case
+def case_store_unknown_joint_count(tmp, ctx):
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "a") as f:
+        f.attrs["joint_names"] = '["a", "b", "c"]'
+        f.attrs["joint_parents"] = "[-1, 0, 1]"
+    return Case(_run(p, tmp / "out"), ("bad.h5", "3 joints"), out=tmp / "out")
+
+
+# -- schedules ----------------------------------------------------------------------------------------------
+
+@case
+def case_schedule_interval_zero(tmp, ctx):
+    return Case(["schedule", "interleaved", "--interval", "0"], ("interval",))
+
+
+@case
+def case_schedule_interval_beyond_sequence(tmp, ctx):
+    return Case(["schedule", "interleaved", "--interval", "20", "--frames", "48"], ("needs at least",))
+
+
+@case
+def case_schedule_window_below_views(tmp, ctx):
+    return Case(["schedule", "nonuniform", "--window", "3", "--views", "4"], ("window",))
+
+
+@case
+def case_schedule_zero_fps(tmp, ctx):
+    return Case(["schedule", "interleaved", "--fps", "0"], ("frame rate",))
+
+
+@case
+def case_schedule_negative_fps(tmp, ctx):
+    return Case(["schedule", "sync", "--fps", "-25"], ("frame rate",))
+
+
+@case
+def case_schedule_drop_above_one(tmp, ctx):
+    return Case(["schedule", "interleaved", "--drop", "1.5"], ("drop",))
+
+
+@case
+def case_schedule_negative_jitter(tmp, ctx):
+    return Case(["schedule", "interleaved", "--jitter-ms", "-3"], ("jitter",))
+
+
+@case
+def case_schedule_plot_missing_folder(tmp, ctx):
+    out = tmp / "nowhere" / "t.png"
+    return Case(["schedule", "interleaved", "--plot", str(out)], ("nowhere",), out=out)
+
+
+@case
+def case_run_interval_zero(tmp, ctx):
+    return Case(_run(ctx.store, tmp / "out")[:-4] + ["--interval", "0", "--out", str(tmp / "out")], ("interval",),
+                out=tmp / "out")
+
+
+@case
+def case_run_interval_beyond_sequence(tmp, ctx):
+    argv = _run(ctx.store, tmp / "out")
+    argv[argv.index("--interval") + 1] = "1000"
+    return Case(argv, ("needs at least",), out=tmp / "out")
+
+
+@case
+def case_run_window_below_views(tmp, ctx):
+    return Case(_run(ctx.store, tmp / "out", "--window", "3"), ("window",), out=tmp / "out")
+
+
+# -- converters: VideoPose3D, H36M-Toolbox, mmpose, exp-map, 3DHP, motion ---------------------------------
+
+@case
+def case_vp3d_without_positions_3d(tmp, ctx):
+    p = tmp / "data_3d_h36m.npz"
+    np.savez(p, something=np.zeros(3))
+    return Case(_prepare_vp3d(p, tmp / "out.h5"), ("data_3d_h36m.npz", "positions_3d"), out=tmp / "out.h5")
+
+
+@case
+def case_vp3d_nan(tmp, ctx):
+    X = _poses32()
+    X[3, 5] = np.nan
+    p = _vp3d(tmp, {"S9": {"Walking": X}})
+    return Case(_prepare_vp3d(p, tmp / "out.h5"), ("data_3d_h36m.npz", "nan"), out=tmp / "out.h5")
+
+
+@case
+def case_vp3d_inf(tmp, ctx):
+    X = _poses32()
+    X[0, 0, 0] = np.inf
+    p = _vp3d(tmp, {"S9": {"Walking": X}})
+    return Case(_prepare_vp3d(p, tmp / "out.h5"), ("data_3d_h36m.npz", "inf"), out=tmp / "out.h5")
+
+
+@case
+def case_vp3d_huge(tmp, ctx):
+    X = _poses32()
+    X[:, :, 0] += 1e5  # 100 km
+    p = _vp3d(tmp, {"S9": {"Walking": X}})
+    return Case(_prepare_vp3d(p, tmp / "out.h5"), ("beyond 1 km",), out=tmp / "out.h5")
+
+
+@case
+def case_vp3d_unknown_joint_count(tmp, ctx):
+    p = _vp3d(tmp, {"S9": {"Walking": np.zeros((5, 20, 3), np.float32)}})
+    return Case(_prepare_vp3d(p, tmp / "out.h5"), ("data_3d_h36m.npz", "32"), out=tmp / "out.h5")
+
+
+@case
+def case_vp3d_unknown_action(tmp, ctx):
+    p = _vp3d(tmp, {"S9": {"Juggling": _poses32()}})
+    return Case(_prepare_vp3d(p, tmp / "out.h5"), ("data_3d_h36m.npz", "juggling"), out=tmp / "out.h5")
+
+
+@case
+def case_vp3d_2d_unknown_layout(tmp, ctx):
+    p = _vp3d(tmp, {"S9": {"Walking": _poses32()}})
+    p2 = tmp / "data_2d_h36m_cpn_ft_h36m_dbb.npz"
+    np.savez(p2, positions_2d={"S9": {"Walking": [np.zeros((20, 13, 2))] * 4}}, metadata={"num_joints": 13})
+    return Case(_prepare_vp3d(p, tmp / "out.h5", "--positions-2d", str(p2), "--source", "cpn"),
+                ("cpn_ft_h36m_dbb.npz", "13 joints"), out=tmp / "out.h5")
+
+
+@case
+def case_vp3d_2d_view_count_mismatch(tmp, ctx):
+    p = _vp3d(tmp, {"S9": {"Walking": _poses32()}})
+    p2 = tmp / "data_2d_h36m_cpn_ft_h36m_dbb.npz"
+    np.savez(p2, positions_2d={"S9": {"Walking": [np.zeros((20, 17, 2))] * 3}},
+             metadata={"num_joints": 17, "layout_name": "h36m"})
+    return Case(_prepare_vp3d(p, tmp / "out.h5", "--positions-2d", str(p2), "--source", "cpn"),
+                ("cpn_ft_h36m_dbb.npz", "3 camera arrays"), out=tmp / "out.h5")
+
+
+@case
+def case_toolbox_pickle_of_ints(tmp, ctx):
+    p = tmp / "h36m_validation.pkl"
+    p.write_bytes(pickle.dumps([1, 2, 3]))
+    return Case(["prepare", "h36m", "--toolbox-pkl", str(p), "--quiet", "--out", str(tmp / "out.h5")],
+                ("h36m_validation.pkl", "list of dicts"), out=tmp / "out.h5")
+
+
+@case
+def case_toolbox_garbage_bytes(tmp, ctx):
+    p = tmp / "h36m_train.pkl"
+    p.write_bytes(b"\x80\x04\x95garbage")
+    return Case(["prepare", "h36m", "--toolbox-pkl", str(p), "--quiet", "--out", str(tmp / "out.h5")],
+                ("h36m_train.pkl", "pickle"), out=tmp / "out.h5")
+
+
+@case
+def case_mmpose_not_npz(tmp, ctx):
+    p, c = tmp / "h36m_test.npz", tmp / "cameras.pkl"
+    p.write_text("not a zip")
+    c.write_bytes(pickle.dumps({}))
+    return Case(["prepare", "h36m", "--mmpose-npz", str(p), "--mmpose-cameras", str(c), "--quiet", "--out",
+                 str(tmp / "out.h5")], ("h36m_test.npz",), out=tmp / "out.h5")
+
+
+@case
+def case_expmap_garbage(tmp, ctx):
+    d = tmp / "expmap" / "S9"
+    d.mkdir(parents=True)
+    (d / "walking_1.txt").write_text("1,2,three\n4,5\n")
+    return Case(["prepare", "h36m", "--expmap-dir", str(tmp / "expmap"), "--quiet", "--out", str(tmp / "out.h5")],
+                ("walking_1.txt",), out=tmp / "out.h5")
+
+
+@case
+def case_3dhp_mat_without_annot3(tmp, ctx):
+    root = _3dhp_root(tmp, mat={"annot2": np.zeros((3, 3))})
+    return Case(["prepare", "3dhp", "--root", str(root), "--quiet", "--out", str(tmp / "out.h5")], ("annot.mat", "annot3"),
+                out=tmp / "out.h5")
+
+
+@case
+def case_3dhp_truncated_mat(tmp, ctx):
+    root = _3dhp_root(tmp)
+    mat = root / "S1" / "Seq1" / "annot.mat"
+    mat.write_bytes(mat.read_bytes()[:100])
+    return Case(["prepare", "3dhp", "--root", str(root), "--quiet", "--out", str(tmp / "out.h5")], ("annot.mat",),
+                out=tmp / "out.h5")
+
+
+@case
+def case_3dhp_singular_calibration(tmp, ctx):
+    root = _3dhp_root(tmp, R=np.zeros((3, 3)))
+    return Case(["prepare", "3dhp", "--root", str(root), "--views", "0,1", "--quiet", "--out", str(tmp / "out.h5")],
+                ("camera.calibration", "rotation"), out=tmp / "out.h5")
+
+
+@case
+def case_3dhp_non_rotation_calibration(tmp, ctx):
+    root = _3dhp_root(tmp, R=np.diag([1.0, 1.0, -1.0]))  # a reflection: orthogonal, det -1
+    return Case(["prepare", "3dhp", "--root", str(root), "--views", "0,1", "--quiet", "--out", str(tmp / "out.h5")],
+                ("camera.calibration", "rotation"), out=tmp / "out.h5")
+
+
+@case
+def case_3dhp_calibration_garbage(tmp, ctx):
+    root = _3dhp_root(tmp)
+    (root / "S1" / "Seq1" / "camera.calibration").write_bytes(b"\xff\xfe\x00garbage\n")
+    return Case(["prepare", "3dhp", "--root", str(root), "--quiet", "--out", str(tmp / "out.h5")],
+                ("camera.calibration",), out=tmp / "out.h5")
+
+
+@case
+def case_motion_wrong_layout(tmp, ctx):
+    d = _motion_dir(tmp, {"positions": np.zeros((5, 17, 3))})
+    return Case(_prepare_motion(d, tmp / "out.h5"), ("S9.npz",), out=tmp / "out.h5")
+
+
+@case
+def case_motion_joint_count(tmp, ctx):
+    d = _motion_dir(tmp, {"walking_1/rel": np.zeros((5, 25, 3), np.int16), "walking_1/root": np.zeros((5, 3))})
+    return Case(_prepare_motion(d, tmp / "out.h5"), ("S9.npz", "(T, 17, 3)"), out=tmp / "out.h5")
+
+
+@case
+def case_motion_nan_root(tmp, ctx):
+    root = np.zeros((30, 3))
+    root[:, 2] = 900
+    root[4, 0] = np.nan
+    d = _motion_dir(tmp, {"walking_1/rel": np.zeros((30, 17, 3), np.int16), "walking_1/root": root})
+    return Case(_prepare_motion(d, tmp / "out.h5"), ("walking", "nan"), out=tmp / "out.h5")
+
+
+# -- prepare options and output paths -----------------------------------------------------------------------
+
+@case
+def case_prepare_out_missing_folder(tmp, ctx):
+    out = tmp / "no" / "such" / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--out", str(out)], ("no/such", "does not exist"),
+                out=out)
+
+
+@case
+def case_prepare_out_read_only(tmp, ctx):
+    ro = tmp / "ro"
+    cleanup = _mount(ro, "ro,size=64k")
+    out = ro / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--out", str(out)], ("/ro", "read-only"),
+                out=out, cleanup=cleanup)
+
+
+@case
+def case_prepare_disk_full(tmp, ctx):
+    full = tmp / "full"
+    cleanup = _mount(full, "size=64k")
+    out = full / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "100", "--out", str(out)],
+                ("/full", "free space"), out=out, cleanup=cleanup)
+
+
+@case
+def case_prepare_unknown_profile(tmp, ctx):
+    out = tmp / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--source", "synthetic:no-such-profile",
+                 "--out", str(out)], ("no-such-profile",), out=out)
+
+
+@case
+def case_prepare_tiny_heatmaps(tmp, ctx):
+    out = tmp / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--heatmap-size", "2", "--out", str(out)],
+                ("heatmap size",), out=out)
+
+
+@case
+def case_run_out_read_only(tmp, ctx):
+    ro = tmp / "ro"
+    cleanup = _mount(ro, "ro,size=64k")
+    return Case(_run(ctx.store, ro / "run"), ("/ro", "read-only"), out=ro / "run", cleanup=cleanup)
+
+
+@case
+def case_run_out_disk_full(tmp, ctx):
+    full = tmp / "full"
+    cleanup = _mount(full, "size=16k")
+    return Case(_run(ctx.store, full / "run"), ("/full", "no space left"), out=full / "run", cleanup=cleanup)
+
+
+# -- checkpoints ----------------------------------------------------------------------------------------------
+
+def _mcc_run(ctx: Context, out: Path, checkpoint: Path, interval: str) -> list[str]:
+    return ["run", "--store", str(ctx.store), "--method", "interp-mcc", "--input", "sync", "--interval", interval,
+            "--checkpoint", str(checkpoint), "--out", str(out)]
+
+
+@case
+def case_checkpoint_other_interval(tmp, ctx):
+    return Case(_mcc_run(ctx, tmp / "out", ctx.model_dir, "3"), ("mcc2", "interval"), out=tmp / "out")
+
+
+@case
+def case_checkpoint_garbage(tmp, ctx):
+    p = tmp / "model.pt"
+    p.write_bytes(os.urandom(256))
+    return Case(_mcc_run(ctx, tmp / "out", p, "2"), ("model.pt", "checkpoint"), out=tmp / "out")
+
+
+@case
+def case_checkpoint_other_architecture(tmp, ctx):
+    """An interp-mcc model given to adafuse (on a store with the heatmaps adafuse needs)."""
+    from dwbench.data.prepare import prepare_sample
+
+    store = prepare_sample(tmp / "hm.h5", heatmaps="params", max_frames=12, quiet=True)
+    return Case(["run", "--store", str(store), "--method", "adafuse", "--input", "full", "--checkpoint",
+                 str(ctx.model_dir), "--out", str(tmp / "out")], ("mcc2", "interp-mcc"), out=tmp / "out")
+
+
+@case
+def case_train_resume_other_schedule(tmp, ctx):
+    out = tmp / "tr"
+    shutil.copytree(ctx.model_dir, out)
+    (out / "model.pt").unlink()
+    return Case(["train", "--method", "interp-mcc", "--store", str(ctx.store), "--input", "sync", "--interval", "3",
+                 "--max-steps", "4", "--batch-size", "8", "--option", "width=8", "--option", "layers=1",
+                 "--option", "frame_stride=5", "--option", "max_val_sequences=2", "--quiet", "--out", str(out)],
+                ("checkpoint.pt", "interval"), out=out / "model.pt")
+
+
+# -- report ---------------------------------------------------------------------------------------------------
+
+@case
+def case_report_incompatible_runs(tmp, ctx):
+    import json
+
+    other = tmp / "other_run"
+    shutil.copytree(ctx.run_dir, other)
+    m = json.loads((other / "metrics.json").read_text())
+    m["dataset"] = "3dhp"
+    (other / "metrics.json").write_text(json.dumps(m))
+    return Case(["report", str(ctx.run_dir), str(other)], ("disagree on dataset",))
+
+
+@case
+def case_report_not_a_run(tmp, ctx):
+    (tmp / "empty_run").mkdir()
+    return Case(["report", str(tmp / "empty_run")], ("empty_run", "metrics.json"))
+
+
+@case
+def case_report_corrupt_metrics(tmp, ctx):
+    bad = tmp / "bad_run"
+    shutil.copytree(ctx.run_dir, bad)
+    (bad / "metrics.json").write_text('{"method": "triangulate", ')
+    return Case(["report", str(bad)], ("bad_run/metrics.json",))
+
+
+@case
+def case_report_out_missing_folder(tmp, ctx):
+    out = tmp / "nowhere" / "table.md"
+    return Case(["report", str(ctx.run_dir), "--out", str(out)], ("nowhere",), out=out)
+
+
+# -- the good artefacts -------------------------------------------------------------------------------------
+
+TINY_MCC = ["--max-steps", "4", "--batch-size", "8", "--option", "width=8", "--option", "layers=1",
+            "--option", "frame_stride=5", "--option", "max_val_sequences=2"]
+
+
+def build_context(folder: Path) -> Context:
+    """Prepare the good store, run and tiny model of :class:`Context` into ``folder`` (about 10 s)."""
+    from dwbench.data.prepare import prepare_sample
+    from dwbench.methods import train_method
+    from dwbench.runner import method_options, run
+
+    store = prepare_sample(folder / "good.h5", heatmaps="none", max_frames=40, quiet=True)
+    run(store, "triangulate", input="sparse", interval=2, out=folder / "good_run")
+    train_method("interp-mcc", store, folder / "mcc2", quiet=True, max_steps=4, batch_size=8,
+                 options=method_options(["width=8", "layers=1", "frame_stride=5", "max_val_sequences=2"],
+                                        input="sync", interval=2))
+    return Context(store=Path(store), run_dir=folder / "good_run", model_dir=folder / "mcc2")

@@ -1,0 +1,148 @@
+"""Crash and resume: `dwbench prepare` and `dwbench train` killed (SIGKILL) or interrupted (SIGINT) part-way,
+then rerun, give exactly what an uninterrupted run gives."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from bad_inputs.compare import differences, snapshot
+from dwbench.cli import main
+
+PREPARE = ["prepare", "sample", "--quiet", "--max-frames", "100", "--source", "gt", "--source", "synthetic:sb-like",
+           "--seed", "5"]
+TRAIN = ["--method", "interp-mcc", "--input", "sync", "--interval", "2", "--epochs", "4", "--batch-size", "8",
+         "--option", "width=16", "--option", "layers=1", "--option", "frame_stride=10",
+         "--option", "max_val_sequences=1", "--quiet"]
+
+
+def _cli(argv: list[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 0, argv
+
+
+def _start(argv: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "dwbench.cli", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(cond, proc: subprocess.Popen, what: str, timeout: float = 120.0) -> None:
+    deadline = time.time() + timeout
+    while not cond():
+        if proc.poll() is not None:
+            pytest.fail(f"finished before {what}: {proc.stderr.read()}")
+        if time.time() > deadline:
+            proc.kill()
+            pytest.fail(f"timed out waiting for {what}")
+        time.sleep(0.01)
+
+
+def _n_parts(out: Path) -> int:
+    parts = out.with_name(out.name + ".parts")
+    return len(list(parts.glob("*.h5"))) if parts.is_dir() else 0
+
+
+@pytest.fixture(scope="module")
+def reference_store(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    _cli([*PREPARE, "--out", str(out)])
+    return snapshot(out)
+
+
+@pytest.mark.parametrize("n_parts", [2, 14])
+def test_prepare_sigkill_then_rerun_equals_uninterrupted(n_parts, reference_store, tmp_path):
+    out = tmp_path / "s.h5"
+    proc = _start([*PREPARE, "--out", str(out)])
+    _wait_for(lambda: _n_parts(out) >= n_parts, proc, f"{n_parts} parts")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not out.exists(), "the killed prepare must not leave a store"
+    assert n_parts <= _n_parts(out) < 28
+    _cli([*PREPARE, "--out", str(out)])
+    assert differences(snapshot(out), reference_store) == []
+    assert not out.with_name(out.name + ".parts").exists()
+
+
+def test_prepare_sigint_says_how_to_resume(reference_store, tmp_path):
+    out = tmp_path / "s.h5"
+    proc = _start([*PREPARE, "--out", str(out)])
+    _wait_for(lambda: _n_parts(out) >= 3, proc, "3 parts")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "rerun" in lines[0] and "resume" in lines[0], err
+    assert not out.exists()
+    _cli([*PREPARE, "--out", str(out)])
+    assert differences(snapshot(out), reference_store) == []
+
+
+@pytest.fixture(scope="module")
+def train_store(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train") / "t.h5"
+    _cli(["prepare", "sample", "--quiet", "--max-frames", "40", "--heatmaps", "none", "--out", str(out)])
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference_model(train_store, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref_model")
+    _cli(["train", *TRAIN, "--store", str(train_store), "--out", str(out)])
+    return out
+
+
+def _final(out: Path) -> tuple[dict, list]:
+    rec = torch.load(out / "model.pt", map_location="cpu", weights_only=False)
+    log = [{k: v for k, v in row.items()} for row in rec["log"]]
+    return rec["state_dict"], log
+
+
+def _same_training(a: Path, b: Path) -> None:
+    wa, la = _final(a)
+    wb, lb = _final(b)
+    assert wa.keys() == wb.keys()
+    for k in wa:
+        assert torch.equal(wa[k], wb[k]), k
+    assert la == lb  # losses and validation MPJPE of every step
+    assert (a / "train_log.jsonl").read_text() == (b / "train_log.jsonl").read_text()
+
+
+def _checkpoint_step(out: Path) -> int:
+    return torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=False)["step"]
+
+
+def test_train_sigkill_then_rerun_equals_uninterrupted(train_store, reference_model, tmp_path):
+    out = tmp_path / "model"
+    proc = _start(["train", *TRAIN, "--store", str(train_store), "--out", str(out)])
+    _wait_for(lambda: (out / "checkpoint.pt").exists(), proc, "the first checkpoint")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "model.pt").exists()
+    total = len(_final(reference_model)[1])
+    assert 0 < _checkpoint_step(out) < total
+    _cli(["train", *TRAIN, "--store", str(train_store), "--out", str(out)])
+    _same_training(out, reference_model)
+
+
+def test_train_sigint_stops_cleanly_and_resumes(train_store, reference_model, tmp_path):
+    out = tmp_path / "model"
+    proc = _start(["train", *TRAIN, "--store", str(train_store), "--out", str(out)])
+    _wait_for(lambda: (out / "checkpoint.pt").exists(), proc, "the first checkpoint")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "resume" in lines[0], err
+    assert not (out / "model.pt").exists()
+    _cli(["train", *TRAIN, "--store", str(train_store), "--out", str(out)])
+    _same_training(out, reference_model)
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["steps"] == len(_final(reference_model)[1])
