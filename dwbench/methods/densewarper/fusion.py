@@ -136,7 +136,7 @@ def _check(h: torch.Tensor, cams: Sequence[Camera]) -> tuple[int, int, int, int]
 
 
 def epipolar_max(h: torch.Tensor, cams: Sequence[Camera], n_samples: int | None = None,
-                        step_px: float = 0.25) -> torch.Tensor:
+                 step_px: float = 0.25) -> torch.Tensor:
     """Max of each other view's heatmap along every pixel's (binned) epipolar line.
 
     Args:
@@ -150,16 +150,26 @@ def epipolar_max(h: torch.Tensor, cams: Sequence[Camera], n_samples: int | None 
     """
     V, J, H, W = _check(h, cams)
     S = n_samples or default_samples(H, W)
-    E = h.unsqueeze(1).repeat(1, V, 1, 1, 1)
-    for u in range(V):
-        table = torch.cat([h[u].reshape(J, H * W), h.new_zeros(J, 1)], dim=1)   # zero sentinel at H*W
-        for v in range(V):
-            if v == u:
-                continue
-            bin_lines, pixel_bin = line_fan(cams[v], cams[u], H, W, step_px)
-            idx = torch.from_numpy(clip_sample_indices(bin_lines, H, W, S))      # (L, S)
-            line_max = table.index_select(1, idx.reshape(-1)).view(J, -1, S).amax(2)   # (J, L)
-            E[v, u] = line_max.index_select(1, torch.from_numpy(pixel_bin)).view(J, H, W)
+    pairs = [(v, u) for v in range(V) for u in range(V) if u != v]
+    # All V(V-1) fans go through two gathers: one over a (V*(HW+1), J) table of the heatmaps (joint-last, a
+    # zero row after each view as the sentinel of lines that miss it), one over the stacked line maxima.
+    table = torch.cat([h.reshape(V, J, H * W).transpose(1, 2), h.new_zeros(V, 1, J)], dim=1).reshape(-1, J)
+    lines, pixel_bins, views, offset = [], [], [], 0
+    for v, u in pairs:
+        bin_lines, pixel_bin = line_fan(cams[v], cams[u], H, W, step_px)
+        lines.append(bin_lines)
+        views.append(np.full(len(bin_lines), u))
+        pixel_bins.append(pixel_bin + offset)
+        offset += len(bin_lines)
+    idx = clip_sample_indices(np.concatenate(lines), H, W, S) + (H * W + 1) * np.concatenate(views)[:, None]
+    line_max = table.index_select(0, torch.from_numpy(idx.reshape(-1))).view(-1, S, J).amax(1)   # (L_all, J)
+    off = line_max.index_select(0, torch.from_numpy(np.concatenate(pixel_bins)))                 # (P*HW, J)
+    off = off.view(len(pairs), H, W, J).permute(0, 3, 1, 2)
+    E = h.new_empty(V, V, J, H, W)
+    E[torch.arange(V), torch.arange(V)] = h
+    vi = torch.tensor([v for v, _ in pairs])
+    ui = torch.tensor([u for _, u in pairs])
+    E[vi, ui] = off
     return E
 
 
