@@ -9,11 +9,11 @@ Max along epipolar lines, computed once per line of a fan through the epipole. E
 ``u`` of a pixel of view ``v`` passes through the epipole ``e_u`` (the image of camera ``v``'s centre). The lines
 that cross ``u``'s heatmap form a narrow fan, so instead of sampling one line per pixel of ``v`` (H*W lines), the
 fan is cut into ``L`` bins of equal angle, fine enough that snapping a line to its bin moves it by at most
-``step_px / 2`` anywhere in the heatmap (default 0.125 px, a quarter of the 0.5 px of nearest-neighbour
-sampling). The max of ``h_u`` is taken once per bin line (L ~ 500 << H*W = 4096 at 64x64) and looked up by each
+``step_px / 2`` anywhere in the heatmap (default 0.25 px, half the 0.5 px of nearest-neighbour sampling).
+The max of ``h_u`` is taken once per bin line (L ~ 280 << H*W = 4096 at 64x64) and looked up by each
 pixel's bin. That binned line is the definition used by both :func:`epipolar_max` and the explicit per-pixel
 :func:`epipolar_max_reference`, so the two agree exactly. Against sampling each pixel's exact line the result
-differs only where the 0.125 px shift changes which pixel a sample rounds to (mean |diff| ~1e-3 on real
+differs only where the <= 0.25 px shift changes which pixel a sample rounds to (mean |diff| ~1e-3 on real
 heatmaps at 64x64). Crops change every frame, so nothing is cached: a fan costs ~1 ms to build.
 
 Line sampling: a line is clipped to the heatmap rectangle ``[0, W-1] x [0, H-1]`` (pixel centres at integers);
@@ -91,7 +91,7 @@ def clip_sample_indices(lines: np.ndarray, H: int, W: int, n_samples: int) -> np
     return np.where(ok[:, None], row * W + col, H * W)
 
 
-def line_fan(cam_v: Camera, cam_u: Camera, H: int, W: int, step_px: float = 0.25):
+def line_fan(cam_v: Camera, cam_u: Camera, H: int, W: int, step_px: float = 0.5):
     """The binned fan of epipolar lines from view ``v`` into view ``u``.
 
     Returns:
@@ -136,7 +136,7 @@ def _check(h: torch.Tensor, cams: Sequence[Camera]) -> tuple[int, int, int, int]
 
 
 def epipolar_max(h: torch.Tensor, cams: Sequence[Camera], n_samples: int | None = None,
-                 step_px: float = 0.25) -> torch.Tensor:
+                 step_px: float = 0.5) -> torch.Tensor:
     """Max of each other view's heatmap along every pixel's (binned) epipolar line.
 
     Args:
@@ -174,7 +174,7 @@ def epipolar_max(h: torch.Tensor, cams: Sequence[Camera], n_samples: int | None 
 
 
 def epipolar_max_reference(h: torch.Tensor, cams: Sequence[Camera], n_samples: int | None = None,
-                                  step_px: float = 0.25) -> torch.Tensor:
+                                  step_px: float = 0.5) -> torch.Tensor:
     """:func:`epipolar_max` one pixel at a time: each pixel's line is snapped to its bin, clipped and
     sampled on its own, with a per-pixel loop (for tests and the benchmark)."""
     V, J, H, W = _check(h, cams)

@@ -146,8 +146,8 @@ def decode_targets(refined: torch.Tensor, groups: list[Group], affines: np.ndarr
         A = torch.from_numpy(affines[b]).to(coords.dtype)[:, None]      # (M, 1, 2, 3)
         uv = heatmap_to_image(coords, A.expand(-1, len(g.targets), -1, -1))
         inv = np.argsort(g.views)                                       # rank of each view
-        uv_rows.append(uv[inv].numpy())
-        w_rows.append(peak[inv].numpy())
+        uv_rows.append(uv[inv].detach().numpy())
+        w_rows.append(peak[inv].detach().numpy())
     uv = np.concatenate(uv_rows, axis=1)                                # (M views, N, J, 2)
     w = np.concatenate(w_rows, axis=1) if weighted else (np.concatenate(w_rows, axis=1) > 0.01)
     X = triangulate_cameras(cameras, uv.astype(np.float64), w.astype(np.float64))

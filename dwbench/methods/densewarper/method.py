@@ -41,7 +41,7 @@ from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per
 
 METHOD = "densewarper"
 # The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
-CPU_ARCH = {"channels": 16, "blocks": 2, "offset_stride": 4}
+CPU_ARCH = {"channels": 32, "blocks": 4, "offset_stride": 4}
 OFFICIAL_ARCH = {"channels": 128, "blocks": 20, "offset_stride": 1}
 
 
