@@ -1,6 +1,6 @@
 """``dwbench run``: one method on one store under one input regime, scored, written as a run folder.
 
-The run folder (HACKING.md, "Run folder") is written into a hidden temporary folder beside ``out`` and renamed
+The run folder (dwbench/INTERFACES.md, "Run folder") is written into a hidden temporary folder beside ``out`` and renamed
 onto ``out`` at the end, so ``out`` is either a complete run or absent.
 """
 

@@ -1,4 +1,4 @@
-"""The method contract: what ``dwbench run`` calls (HACKING.md, "Methods")."""
+"""The method contract: what ``dwbench run`` calls (dwbench/INTERFACES.md, "Methods")."""
 
 from __future__ import annotations
 
