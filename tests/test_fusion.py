@@ -56,12 +56,12 @@ def _exact_line_max(h_u, line, S):
 
 
 def test_binned_lines_stay_close_to_exact_lines():
-    # the bin line of every pixel lies within step/2 of its exact epipolar line inside the heatmap, and the
+    # the bin line of every pixel lies within step/2 = 0.25 px of its exact epipolar line inside the heatmap, and the
     # fused maxima differ from those of the exact lines only by the rare re-rounded sample
     h, cams, _ = _group(32, 1.5, seed=2)
     H = W = 32
     F = fundamental_from_cameras(cams[0], cams[1])
-    bin_lines, pixel_bin = line_fan(cams[0], cams[1], H, W, step_px=0.25)
+    bin_lines, pixel_bin = line_fan(cams[0], cams[1], H, W)
     rows, cols = np.mgrid[0:H, 0:W]
     x = np.stack([cols.ravel(), rows.ravel(), np.ones(H * W)], 1)
     exact = x @ F.T
@@ -71,12 +71,12 @@ def test_binned_lines_stay_close_to_exact_lines():
     b = bin_lines[pixel_bin]
     d_bin = (corners @ b.T) / np.hypot(b[:, 0], b[:, 1])
     sign = np.sign((exact[:, :2] * b[:, :2]).sum(1))
-    assert np.abs(d_exact - sign * d_bin).max() <= 0.125 + 1e-9
+    assert np.abs(d_exact - sign * d_bin).max() <= 0.25 + 1e-9
     E = epipolar_max(h[:2], cams[:2]).numpy()
     hn = h.numpy().astype(np.float64)
     brute = np.stack([_exact_line_max(hn[1], exact[p], 64) for p in range(H * W)], axis=1).reshape(17, H, W)
     diff = np.abs(E[0, 1] - brute)
-    assert diff.mean() < 5e-3 and np.quantile(diff, 0.95) < 0.05
+    assert diff.mean() < 0.01 and np.quantile(diff, 0.95) < 0.05
 
 
 def test_joint_lies_on_its_epipolar_line():
@@ -114,7 +114,7 @@ def test_parallel_epipolar_lines():
     # every pixel's line is its own row: y = row
     lines = bin_lines[pixel_bin]
     y0 = -lines[:, 2] / lines[:, 1]
-    assert np.abs(lines[:, 0]).max() < 1e-9 and np.abs(y0 - rows).max() <= 0.125 + 1e-9
+    assert np.abs(lines[:, 0]).max() < 1e-9 and np.abs(y0 - rows).max() <= 0.25 + 1e-9
     h = torch.zeros(2, 1, 32, 32)
     h[1, 0, 7, 20] = 1.0
     E = epipolar_max(h, [a, b])

@@ -41,7 +41,7 @@ from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per
 
 METHOD = "densewarper"
 # The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
-CPU_ARCH = {"channels": 32, "blocks": 4, "offset_stride": 4}
+CPU_ARCH = {"channels": 16, "blocks": 2, "offset_stride": 4}
 OFFICIAL_ARCH = {"channels": 128, "blocks": 20, "offset_stride": 1}
 
 
@@ -125,23 +125,30 @@ class DenseWarper(Method):
         groups that output those frames are computed)."""
         wanted = np.asarray(schedule.output_frames if frames is None else frames, dtype=np.int64)
         groups = schedule_groups(schedule, self.grouping)
-        if not groups:
-            raise DwbenchError(f"{seq.name}: no complete group of {schedule.n_views} captures")
-        # keep the groups that output a wanted frame (a frame output by two groups takes the later one)
-        owner = {}
-        for i, g in enumerate(groups):
+        # a frame output by several groups takes the last of them; in the sliding grouping the first M-1 captures
+        # (before every view has captured once) come from the first block group instead
+        owner = {int(f): ("main", i) for i, g in enumerate(groups) for f in g.frames[g.targets]}
+        fallback = [] if self.grouping == "block" else schedule_groups(schedule, "block")
+        for i, g in enumerate(fallback):
             for f in g.frames[g.targets]:
-                owner[int(f)] = i
+                owner.setdefault(int(f), ("block", i))
         missing = [int(f) for f in wanted if int(f) not in owner]
         if missing:
             raise DwbenchError(f"{seq.name}: densewarper outputs the capture frames of complete groups only; "
                                f"frame {missing[0]} is not one ({len(missing)} such frames; use --output capture)")
-        keep = sorted({owner[int(f)] for f in wanted})
-        groups = [groups[i] for i in keep]
         model = self.model_for(schedule, len(seq.gt3d[0]), seq.heatmap_size(source))
-        poses = self._stream(seq, source, groups, model) if self.stream else self._batch(seq, source, groups, model)
-        pos = {int(f): i for i, f in enumerate(output_frames_of(groups))}
-        return poses[[pos[int(f)] for f in wanted]]
+        poses = {}
+        for kind, pool in (("block", fallback), ("main", groups)):
+            keep = sorted({i for k, i in (owner[int(f)] for f in wanted) if k == kind})
+            if not keep:
+                continue
+            chosen = [pool[i] for i in keep]
+            timed = self.stream and kind == "main"
+            out = self._stream(seq, source, chosen, model) if timed else self._batch(seq, source, chosen, model)
+            for f, p in zip(output_frames_of(chosen), out):
+                if owner[int(f)][0] == kind:
+                    poses[int(f)] = p
+        return np.stack([poses[int(f)] for f in wanted])
 
     def _batch(self, seq, source, groups: list[Group], model) -> np.ndarray:
         out = []
@@ -260,6 +267,13 @@ class DenseWarperTask:
             self.items += [(name, g) for g in gs[::self.group_stride]]
         self.val_names = self.store.sequence_names(split="test")[:int(max_val_sequences)] or names[:1]
         self.key = schedule_key(schedule_for(first))
+        self._seqs: dict = {}
+
+    def sequence(self, name: str):
+        """The store's sequence reader, kept so its small arrays (keypoints, heatmap parameters) are read once."""
+        if name not in self._seqs:
+            self._seqs[name] = self.store.sequence(name)
+        return self._seqs[name]
 
     def config(self) -> dict:
         return {**self.key, "arch": self.arch, "source": self.source, "group_stride": self.group_stride,
@@ -278,7 +292,7 @@ class DenseWarperTask:
             by_seq.setdefault(name, []).append(g)
         hs, fused, kps, ws = [], [], [], []
         for name, groups in by_seq.items():
-            seq = self.store.sequence(name)
+            seq = self.sequence(name)
             inp = group_inputs(seq, self.source, groups, self.arch["fusion"], self.arch["lam"])
             kp, w = target_keypoints(seq, groups, inp.affines, self.size, self.loss_target)
             hs.append(inp.h), fused.append(inp.fused), kps.append(torch.from_numpy(kp)), ws.append(torch.from_numpy(w))
@@ -299,7 +313,7 @@ class DenseWarperTask:
 
         errors = []
         for name in self.val_names:
-            seq = self.store.sequence(name)
+            seq = self.sequence(name)
             groups = schedule_groups(self._schedule_for(seq), "block")[::self.val_stride]
             for i in range(0, len(groups), 8):
                 chunk = groups[i:i + 8]

@@ -1,0 +1,113 @@
+"""The densewarper method: groups, streaming == batch, ablations, training, checkpoint refusal."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dwbench.data.prepare import prepare_sample
+from dwbench.data.store import open_store
+from dwbench.errors import DwbenchError
+from dwbench.methods import get_method, train_method
+from dwbench.methods.densewarper.groups import schedule_groups
+from dwbench.runner import run
+from dwbench.schedule import make_schedule
+
+SB = "synthetic:sb-like"
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    return prepare_sample(tmp_path_factory.mktemp("dw") / "s.h5", sources=["gt", SB], max_frames=48, quiet=True)
+
+
+@pytest.fixture(scope="module")
+def trained(store, tmp_path_factory):
+    out = tmp_path_factory.mktemp("dwtrain") / "t"
+    train_method("densewarper", store, out, quiet=True, max_steps=2, batch_size=2,
+                 options={"source": SB, "input": "sparse", "interval": 1, "group_stride": 4, "val_stride": 8,
+                          "max_val_sequences": 1, "channels": 8, "blocks": 1})
+    return out / "model.pt"
+
+
+def test_groups_are_time_ordered_and_cover_the_captures():
+    for kind, kw in (("interleaved", {"interval": 2}), ("nonuniform", {"window": 6, "seed": 3})):
+        s = make_schedule(kind, 60, 4, **kw)
+        for grouping in ("block", "sliding"):
+            groups = schedule_groups(s, grouping)
+            assert groups
+            for g in groups:
+                assert (np.diff(g.frames) > 0).all() and sorted(g.views) == [0, 1, 2, 3]
+        block = schedule_groups(s, "block")
+        if kind == "interleaved":  # the paper's groups: rank == view, frames t0 + (M i + j) K
+            assert all((g.views == np.arange(4)).all() for g in block)
+            assert [int(f) for f in block[1].frames] == [8, 10, 12, 14]
+        sliding = schedule_groups(s, "sliding")
+        # each sliding group outputs its newest capture, i.e. every capture once all views have captured
+        assert [int(g.frames[-1]) for g in sliding] == [int(c["frame"]) for c in s.captures][3:]
+
+
+def test_untrained_warper_full_equals_replicated_heatmaps(store):
+    # zero offsets and identity deform weights: the Warper returns the own heatmap, so "full" with an untrained
+    # model equals ablation "none" (replicated heatmaps)
+    from dwbench.methods.densewarper.method import CPU_ARCH
+    from dwbench.methods.densewarper.model import DenseWarperModel
+
+    with open_store(store) as st:
+        seq = st.sequence(st.sequence_names(split="test")[0])
+        s = make_schedule("interleaved", seq.n_frames, 4, interval=1)
+        none = get_method("densewarper", ablation="none").predict(seq, SB, s)
+        m = get_method("densewarper", ablation="fusion")
+        m._model = DenseWarperModel(n_joints=17, heatmap_size=64, ablation="full", **CPU_ARCH).eval()
+        full = m.predict(seq, SB, s)
+    assert np.abs(full - none).max() < 1e-3
+
+
+def test_stream_equals_batch_sliding(store, trained):
+    with open_store(store) as st:
+        seq = st.sequence(st.sequence_names(split="test")[0])
+        s = make_schedule("interleaved", seq.n_frames, 4, interval=1)
+        batch = get_method("densewarper", checkpoint=str(trained), grouping="sliding").predict(seq, SB, s)
+        block = get_method("densewarper", checkpoint=str(trained)).predict(seq, SB, s)
+        m = get_method("densewarper", checkpoint=str(trained), stream=True)
+        streamed = m.predict(seq, SB, s)
+        d = m.describe()
+    np.testing.assert_allclose(streamed, batch, atol=1e-4)
+    # the first 3 captures come from the first block group; later ones differ from block groups (causal)
+    np.testing.assert_allclose(batch[:3], block[:3], atol=1e-4)
+    assert np.abs(batch[4:] - block[4:]).max() > 0
+    assert d["latency_ms"] > 0 and d["latency_p95_ms"] >= d["latency_ms"] and d["poses_per_second"] > 0
+
+
+def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):
+    m = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "r", eval_stride=2,
+            options={"checkpoint": str(trained)})
+    assert m["model"]["params"] > 0 and m["model"]["flops_per_group"] > 0 and m["ablation"] is None
+    saved = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert saved["mpjpe_mm"]["avg"] == pytest.approx(m["mpjpe_mm"]["avg"])
+    f = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "f", eval_stride=2,
+            options={"ablation": "fusion"})
+    assert f["ablation"] == "fusion" and f["model"]["params"] == 0
+
+
+def test_checkpoint_for_another_schedule_is_refused(store, trained, tmp_path):
+    with pytest.raises(DwbenchError, match="interval"):
+        run(store, "densewarper", input="sparse", interval=2, source=SB, out=tmp_path / "r",
+            options={"checkpoint": str(trained)})
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(DwbenchError, match="sparse"):
+        run(store, "densewarper", input="full", source=SB, out=tmp_path / "r2", options={"ablation": "none"})
+
+
+def test_training_is_deterministic_and_resumable(store, tmp_path):
+    opts = {"source": SB, "input": "sparse", "interval": 1, "group_stride": 4, "val_stride": 8,
+            "max_val_sequences": 1, "channels": 8, "blocks": 1}
+    a = train_method("densewarper", store, tmp_path / "a", quiet=True, max_steps=2, batch_size=2, options=opts)
+    b = train_method("densewarper", store, tmp_path / "b", quiet=True, max_steps=2, batch_size=2, options=opts)
+    for k in a["state_dict"]:
+        assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
+    assert a["config"]["interval"] == 1 and a["config"]["arch"]["channels"] == 8
+    assert np.isfinite(a["log"][-1]["val_mpjpe_mm"])
