@@ -431,7 +431,8 @@ Example:
 Rerunning continues where it stopped (finished runs are kept, trainings resume).""")
 @click.option("--out", default="demo_out", show_default=True, type=click.Path(file_okay=False),
               help="Folder for the store, trainings, runs, tables and figures.")
-@click.option("--max-frames", type=int, default=None, help="Use only the first N frames of each sample clip.")
+@click.option("--max-frames", type=int, default=200, show_default=True,
+              help="Use the first N frames (50 Hz) of each 500-frame sample clip.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def demo_cmd(out, max_frames, quiet):
     """Prepare the embedded sample, train briefly, run every method, report (tables + figures)."""

@@ -47,9 +47,11 @@ class DemoTraining:
 
 TRAININGS = [
     DemoTraining("mcc1", "interp-mcc", {"source": SB, "input": "sync", "interval": 1}, max_steps=150),
-    DemoTraining("adafuse", "adafuse", {"source": SB, "input": "full"}, max_steps=30),
+    DemoTraining("adafuse", "adafuse", {"source": SB, "input": "full"}, max_steps=20),
+    DemoTraining("adafuse_sparse1", "adafuse", {"source": SB, "input": "sparse", "interval": 1}, max_steps=20),
     DemoTraining("densewarper1", "densewarper", {"source": SB, "input": "sparse", "interval": 1,
-                                                 "group_stride": 4, "val_stride": 32}, max_steps=40),
+                                                 "group_stride": 2, "val_stride": 16, "max_val_sequences": 2},
+                 max_steps=24, batch_size=2),
 ]
 
 RUNS = [
@@ -64,16 +66,16 @@ RUNS = [
     DemoRun("slerp1", "interp-slerp", "sync", 1),
     DemoRun("slerp6", "interp-slerp", "sync", 6),
     DemoRun("mcc1", "interp-mcc", "sync", 1, train="mcc1"),
-    DemoRun("adafuse_full", "adafuse", "full", train="adafuse", eval_stride=4),
-    DemoRun("adafuse_sparse", "adafuse", "sparse", 1, train="adafuse", eval_stride=4),
-    DemoRun("dw_none", "densewarper", "sparse", 1, options={"ablation": "none"}, eval_stride=4),
-    DemoRun("dw_fusion", "densewarper", "sparse", 1, options={"ablation": "fusion"}, eval_stride=4),
+    DemoRun("adafuse_full", "adafuse", "full", train="adafuse", eval_stride=8),
+    DemoRun("adafuse_sparse", "adafuse", "sparse", 1, train="adafuse_sparse1", eval_stride=8),
+    DemoRun("dw_none", "densewarper", "sparse", 1, options={"ablation": "none"}, eval_stride=8),
+    DemoRun("dw_fusion", "densewarper", "sparse", 1, options={"ablation": "fusion"}, eval_stride=8),
     DemoRun("dw_full", "densewarper", "sparse", 1, options={"ablation": "full"}, train="densewarper1",
-            eval_stride=4),
+            eval_stride=8),
 ]
 
 
-def run_demo(out: str | Path = "demo_out", *, max_frames: int | None = None, quiet: bool = False,
+def run_demo(out: str | Path = "demo_out", *, max_frames: int | None = 200, quiet: bool = False,
              echo=print) -> dict:
     """Run the demo into ``out``; returns ``{"store", "runs": {name: metrics}, "tables": [...], "plots": [...]}``.
 

@@ -283,3 +283,36 @@ def test_skip_outside(motion_dir):
                                                   skip_outside=True)]
     assert len(names) < 26
 
+
+
+def test_heatmap_file_source_is_decoded_and_kept(tmp_path):
+    # SimpleBaseline-style heatmaps given as arrays: rendered here from the GT through known crops, the store
+    # keeps them dense and decodes them back to the GT joints (sub-pixel argmax)
+    from dwbench.data.heatmaps import crop_boxes, gt_modes, heatmap_affines, heatmap_params, render_heatmaps
+    from dwbench.geometry.camera import apply_affine
+
+    seqs = list(sample_sequences(max_frames=6))[:2]
+    arrays = {}
+    for seq in seqs:
+        gt2d = gt_keypoints(seq)
+        affine = heatmap_affines(*crop_boxes(gt2d), 48)
+        arrays[f"{seq.name}/heatmaps"] = render_heatmaps(heatmap_params(gt_modes(gt2d), affine, 1.5), 48)
+        arrays[f"{seq.name}/affine"] = affine
+    np.savez(tmp_path / "sb_heatmaps.npz", **arrays)
+    out = build_store(seqs, tmp_path / "s.h5", dataset="sample", config={}, quiet=True,
+                      sources=["gt", f"heatmaps:{tmp_path / 'sb_heatmaps.npz'}"])
+    with open_store(out) as st:
+        seq = st.sequence(seqs[0].name)
+        assert "heatmaps:sb_heatmaps" in seq.sources and seq.heatmap_mode("heatmaps:sb_heatmaps") == "dense"
+        kp, conf = seq.keypoints("heatmaps:sb_heatmaps")
+        gt, _ = seq.keypoints("gt")
+        # 0.05 heatmap px of decoding error is ~0.05 * crop/48 image px
+        side = np.abs(1 / seq.heatmap_affine("heatmaps:sb_heatmaps")[..., 0, 0]).max()
+        assert np.abs(kp - gt).max() < 0.06 * side and conf.min() > 0.9
+        hm = seq.heatmaps("heatmaps:sb_heatmaps", views=[0], frames=[0])
+        np.testing.assert_allclose(hm[0, 0], arrays[f"{seqs[0].name}/heatmaps"][0, 0], atol=1e-3)
+    with pytest.raises(DwbenchError, match="no 'S"):
+        np.savez(tmp_path / "empty.npz", x=np.zeros(1))
+        build_store(seqs, tmp_path / "t.h5", dataset="sample", config={}, quiet=True,
+                    sources=[f"heatmaps:{tmp_path / 'empty.npz'}"])
+    assert not (tmp_path / "t.h5").exists()

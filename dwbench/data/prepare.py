@@ -7,6 +7,8 @@ DenseWarper code (crops from GT boxes); a detector's own heatmaps keep their own
 
 from __future__ import annotations
 
+import functools
+
 import os
 from pathlib import Path
 from typing import Iterable
@@ -31,7 +33,8 @@ def parse_source(spec: str) -> tuple[str, str, dict]:
     """Split a source spec into (store name, kind, options).
 
     ``"gt"`` -> ``("gt", "gt", {})``; ``"synthetic:sb-like,seed=3"`` -> ``("synthetic:sb-like,seed=3",
-    "synthetic", {"profile": "sb-like", "seed": 3})``; anything else is a source a converter read (``"cpn"``).
+    "synthetic", {"profile": "sb-like", "seed": 3})``; ``"heatmaps:PATH"`` -> ``("heatmaps:<file stem>",
+    "heatmaps", {"path": PATH})``; anything else is a source a converter read (``"cpn"``).
     """
     spec = spec.strip().replace(" ", "")
     if not spec:
@@ -49,7 +52,44 @@ def parse_source(spec: str) -> tuple[str, str, dict]:
         if not profile:
             raise DwbenchError(f"source {spec!r}: name a profile, e.g. synthetic:sb-like")
         return spec, "synthetic", options
+    if spec.startswith("heatmaps:"):
+        path = Path(spec[len("heatmaps:"):])
+        return f"heatmaps:{path.stem}", "heatmaps", {"path": path}
     return spec, "given", {}
+
+
+@functools.lru_cache(maxsize=2)
+def _heatmap_file(path: Path):
+    try:
+        return np.load(path)
+    except (OSError, ValueError) as e:
+        raise DwbenchError(f"cannot read the heatmap file: {e}", path) from None
+
+
+def heatmap_source(seq: SequenceData, path: Path) -> Source2D:
+    """A SimpleBaseline-style heatmap source: ``path`` is an npz holding, for each sequence ``<subject>/<action>_<sub>``
+    (e.g. ``S9/Walking_1``), ``<seq>/heatmaps`` (V, T, J, H, W) and ``<seq>/affine`` (V, T, 2, 3) image px ->
+    heatmap px. The heatmaps are kept (dense) and decoded to image px by argmax with sub-pixel refinement
+    (:func:`dwbench.data.heatmaps.decode_heatmaps`); the confidence is the peak value clipped to [0, 1]."""
+    from ..geometry.camera import apply_affine, invert_affine
+    from .heatmaps import decode_heatmaps
+
+    z = _heatmap_file(Path(path))
+    key_h, key_a = f"{seq.name}/heatmaps", f"{seq.name}/affine"
+    if key_h not in z.files or key_a not in z.files:
+        raise DwbenchError(f"no '{key_h}' and '{key_a}' arrays for sequence {seq.name}", path)
+    hm, affine = np.asarray(z[key_h], dtype=np.float32), np.asarray(z[key_a], dtype=np.float64)
+    V, T, J = seq.n_views, seq.n_frames, seq.gt3d.shape[1]
+    if hm.ndim != 5 or hm.shape[:3] != (V, T, J) or affine.shape != (V, T, 2, 3):
+        raise DwbenchError(f"{seq.name}: heatmaps must be (V={V}, T={T}, J={J}, H, W) with affine (V, T, 2, 3), "
+                           f"got {hm.shape} and {affine.shape}", path)
+    if not (np.all(np.isfinite(hm)) and np.all(np.isfinite(affine))):
+        raise DwbenchError(f"{seq.name}: heatmaps or affines have NaN or inf values", path)
+    coords, peak = decode_heatmaps(hm)                                   # (V, T, J, 2) heatmap px
+    uv = apply_affine(invert_affine(affine), coords)
+    return Source2D(keypoints=uv.astype(np.float32), confidence=np.clip(peak, 0, 1).astype(np.float32),
+                    heatmaps=hm.astype(np.float16), heatmap_affine=affine.astype(np.float32),
+                    attrs={"kind": "heatmaps", "file": Path(path).name})
 
 
 def make_source(seq: SequenceData, spec: str, gt2d: np.ndarray, seed: int) -> Source2D:
@@ -68,6 +108,8 @@ def make_source(seq: SequenceData, spec: str, gt2d: np.ndarray, seed: int) -> So
         src.attrs = {"kind": "synthetic", "profile": opts["profile"], "seed": opts.get("seed", seed),
                      **(src.attrs or {})}
         return src
+    if kind == "heatmaps":
+        return heatmap_source(seq, opts["path"])
     if name not in seq.sources:
         raise DwbenchError(f"{seq.name}: unknown 2D source {spec!r}: use gt, synthetic:PROFILE[,seed=N] or one "
                            f"the dataset provides ({', '.join(sorted(seq.sources)) or 'none'})")

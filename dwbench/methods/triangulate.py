@@ -63,6 +63,10 @@ class Triangulate(Method):
             raise DwbenchError(f"triangulate: fill must be one of {', '.join(FILLS)}, got {self.options['fill']!r}")
         if not isinstance(self.options["weighted"], bool):
             raise DwbenchError(f"triangulate: weighted must be true or false, got {self.options['weighted']!r}")
+        # table rows must tell the variants apart: the paper's "Algebraic" is the unweighted DLT
+        self.label = "Triangulate (weighted)" if self.options["weighted"] else "Algebraic"
+        if self.options["fill"] == "linear":
+            self.label += ", linear fill"
 
     def predict(self, seq, source: str, schedule) -> np.ndarray:
         kp, cf = seq.keypoints(source)
