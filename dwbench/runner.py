@@ -192,12 +192,14 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
                 g.create_dataset("pred3d", data=pred)
                 g.create_dataset("gt3d", data=gt)
                 g.create_dataset("scored", data=scored)
-                fm = frame_metrics(pred.astype(np.float64), gt.astype(np.float64), sched.output_frames,
-                                   store.root_joint)
+                # scored frames only (velocities across the gaps between scored groups are per frame of gap), so
+                # every method is scored on the same frames whether or not it predicted the others
+                fm = frame_metrics(pred[scored].astype(np.float64), gt[scored].astype(np.float64),
+                                   sched.output_frames[scored], store.root_joint)
                 for k in METRIC_KEYS:
-                    per_frame[k].append(fm[k][scored])
+                    per_frame[k].append(fm[k])
                 actions.append(np.full(int(scored.sum()), seq.action, dtype=object))
-                per_sequence[name] = float(fm["mpjpe_mm"][scored].mean()) if scored.any() else float("nan")
+                per_sequence[name] = float(fm["mpjpe_mm"].mean()) if scored.any() else float("nan")
                 if bar:
                     bar.advance(task)
         finally:
