@@ -188,7 +188,10 @@ def _prepare_options(f):
     return f
 
 
-@cli.group("prepare")
+@cli.group("prepare", epilog="""\b
+Examples:
+  dwbench prepare sample --out runs/sample.h5 --source gt --source synthetic:sb-like
+  dwbench prepare motion --motion-dir ../shared/data/h36m_motion --source synthetic:sb-like --out runs/motion.h5""")
 def prepare_group():
     """Turn a dataset into a dwbench store (HDF5; see data_specs/store.md).
 

@@ -1,0 +1,29 @@
+"""The CLI surface: every command listed with a summary, every --help ending with an example."""
+
+from __future__ import annotations
+
+import pytest
+from click.testing import CliRunner
+
+from dwbench.cli import cli
+
+
+def _commands(group, prefix=()):
+    for name, cmd in group.commands.items():
+        yield prefix + (name,)
+        if hasattr(cmd, "commands"):
+            yield from _commands(cmd, prefix + (name,))
+
+
+def test_top_level_help_lists_every_command():
+    out = CliRunner().invoke(cli, ["--help"]).output
+    for name in cli.commands:
+        assert f"  {name} " in out
+
+
+@pytest.mark.parametrize("path", list(_commands(cli)), ids=lambda p: " ".join(p))
+def test_help_ends_with_an_example(path):
+    r = CliRunner().invoke(cli, [*path, "--help"])
+    assert r.exit_code == 0
+    tail = r.output.strip().splitlines()[-8:]
+    assert any(line.strip().startswith("dwbench ") for line in tail), r.output
