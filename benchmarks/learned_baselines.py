@@ -23,15 +23,7 @@ from dwbench.methods.adafuse_net import (CPU_WIDTHS, OFFICIAL_WIDTHS, ViewWeight
                                          normalise_heatmaps, weightnet_macs)
 from dwbench.methods.densewarper.fusion import epipolar_max, heatmap_cameras
 from dwbench.methods.mcc_net import MCCNet
-
-
-def _time(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best * 1000.0
+from _timing import best_ms
 
 
 def main() -> None:
@@ -59,11 +51,11 @@ def main() -> None:
 
     warped = warp()[None]
     res = {"threads": args.threads, "heatmap_size": size, "quick": args.quick}
-    res["warp_ms_per_frame"] = _time(warp, repeats)
+    res["warp_ms_per_frame"] = best_ms(warp, repeats)
     for name, widths in (("cpu", CPU_WIDTHS), ("official", OFFICIAL_WIDTHS)):
         net = ViewWeightNet(widths).eval()
         with torch.no_grad():
-            res[f"weightnet_{name}_ms_per_frame"] = _time(lambda: net(hm[None], cons, maxv), repeats)
+            res[f"weightnet_{name}_ms_per_frame"] = best_ms(lambda: net(hm[None], cons, maxv), repeats)
         res[f"weightnet_{name}_params"] = count_parameters(net)
         res[f"weightnet_{name}_gmac_per_frame"] = weightnet_macs(widths, size, 4, 17) / 1e9
     net = ViewWeightNet(CPU_WIDTHS).train()
@@ -78,11 +70,11 @@ def main() -> None:
         loss.backward()
         opt.step()
 
-    res["train_step_cpu_ms_batch4"] = _time(step, repeats)
+    res["train_step_cpu_ms_batch4"] = best_ms(step, repeats)
     mcc = MCCNet().eval()
     keys, s = torch.randn(1000, 4, 17, 3) * 300, torch.rand(1000)
     with torch.no_grad():
-        res["mcc_ms_per_1000_queries"] = _time(lambda: mcc(keys, s), repeats)
+        res["mcc_ms_per_1000_queries"] = best_ms(lambda: mcc(keys, s), repeats)
     res["mcc_params"] = sum(p.numel() for p in mcc.parameters())
     cpu_ms = res["weightnet_cpu_ms_per_frame"]
     res["ratio_official_over_cpu_weightnet"] = res["weightnet_official_ms_per_frame"] / cpu_ms

@@ -18,15 +18,7 @@ import torch
 
 from dwbench.geometry.camera import load_h36m_cameras, project
 from dwbench.geometry.triangulation import _dlt_normal_matrix, triangulate_cameras, triangulate_dlt
-
-
-def _time(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best * 1000.0
+from _timing import best_ms
 
 
 def _svd_of_A(P: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
@@ -75,7 +67,7 @@ def main() -> None:
     result = {"points": n_frames * 17, "views": len(cams), "threads": args.threads, "ms": {}, "max_err_mm": {}}
     for name, fn in variants.items():
         result["max_err_mm"][name] = err(fn())
-        result["ms"][name] = _time(fn, repeats)
+        result["ms"][name] = best_ms(fn, repeats)
 
     # OpenCV has no multi-view DLT; its 2-view triangulatePoints per call is the baseline for views 0 and 1.
     flat = uv.reshape(-1, 4, 2)[:n_cv2]
@@ -83,11 +75,11 @@ def main() -> None:
     cv2_loop = lambda: [cv2.triangulatePoints(P[0], P[1], p[0].reshape(2, 1), p[1].reshape(2, 1))  # noqa: E731
                         for p in flat]
     result["two_view_points"] = len(flat)
-    result["ms"]["two_view_dlt_eigh"] = _time(two, repeats)
-    result["ms"]["two_view_cv2_loop"] = _time(cv2_loop, repeats)
+    result["ms"]["two_view_dlt_eigh"] = best_ms(two, repeats)
+    result["ms"]["two_view_cv2_loop"] = best_ms(cv2_loop, repeats)
 
-    result["ms"]["triangulate_cameras_undistort"] = _time(lambda: triangulate_cameras(cams, uv_dist), repeats)
-    result["ms"]["triangulate_cameras_refine5"] = _time(
+    result["ms"]["triangulate_cameras_undistort"] = best_ms(lambda: triangulate_cameras(cams, uv_dist), repeats)
+    result["ms"]["triangulate_cameras_refine5"] = best_ms(
         lambda: triangulate_cameras(cams, uv_dist, refine=True), repeats)
     result["max_err_mm"]["triangulate_cameras_undistort"] = err(triangulate_cameras(cams, uv_dist))
 

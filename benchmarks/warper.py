@@ -15,15 +15,7 @@ import time
 import torch
 
 from dwbench.methods.densewarper.warper import Warper, WarperReference
-
-
-def _time(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best * 1000.0
+from _timing import best_ms
 
 
 def bench(channels: int, blocks: int, offset_stride: int, batch: int, joints: int, size: int, repeats: int,
@@ -46,7 +38,7 @@ def bench(channels: int, blocks: int, offset_stride: int, batch: int, joints: in
     for _ in range(repeats):  # interleave so a load spike hits both
         for name, m in (("ref", ref), ("fast", fast)):
             with torch.no_grad():
-                times[name] = min(times[name], _time(lambda: m(phi, x), 1))
+                times[name] = min(times[name], best_ms(lambda: m(phi, x), 1))
     res["forward_ms_ref"], res["forward_ms_fast"] = times["ref"], times["fast"]
     res["speedup_forward"] = times["ref"] / times["fast"]
     if backward:
@@ -56,7 +48,7 @@ def bench(channels: int, blocks: int, offset_stride: int, batch: int, joints: in
         def step():
             fast(phi, xs).square().mean().backward()
 
-        res["fwd_bwd_ms_fast"] = _time(step, max(2, repeats // 2))
+        res["fwd_bwd_ms_fast"] = best_ms(step, max(2, repeats // 2))
         # cpu-budget.md: a training step with batch 4 groups runs 48 warps (12 modes x batch 4).
         res["train_step_s_est"] = res["fwd_bwd_ms_fast"] / batch * 48 / 1000.0
     return res
