@@ -75,7 +75,7 @@ def test_stream_equals_batch_sliding(store, trained):
         m = get_method("densewarper", checkpoint=str(trained), stream=True)
         streamed = m.predict(seq, SB, s)
         d = m.describe()
-    np.testing.assert_allclose(streamed, batch, atol=1e-4)
+    np.testing.assert_allclose(streamed, batch, atol=1e-3)  # mm; batched convolutions round differently
     # the first 3 captures come from the first block group; later ones differ from block groups (causal)
     np.testing.assert_allclose(batch[:3], block[:3], atol=1e-4)
     assert np.abs(batch[4:] - block[4:]).max() > 0
@@ -111,3 +111,19 @@ def test_training_is_deterministic_and_resumable(store, tmp_path):
         assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
     assert a["config"]["interval"] == 1 and a["config"]["arch"]["channels"] == 8
     assert np.isfinite(a["log"][-1]["val_mpjpe_mm"])
+
+
+@pytest.mark.parametrize("schedule", [{"interval": 6}, {"interval": 12}, {"window": 6}, {"window": 10},
+                                      {"window": 12}], ids=lambda s: "-".join(f"{k}{v}" for k, v in s.items()))
+def test_other_intervals_and_windows_train_and_run(tmp_path_factory, schedule):
+    # 48-frame clips hold one group at interval 12; a 120-frame store is needed for windows of 12 and interval 12
+    store = prepare_sample(tmp_path_factory.mktemp("dwk") / "s.h5", sources=[SB], max_frames=120, quiet=True)
+    out = tmp_path_factory.mktemp("dwk_train") / "t"
+    train_method("densewarper", store, out, quiet=True, max_steps=1, batch_size=2,
+                 options={"source": SB, "input": "sparse", "group_stride": 1, "val_stride": 64,
+                          "max_val_sequences": 1, "channels": 4, "blocks": 1, **schedule})
+    m = run(store, "densewarper", input="sparse", source=SB, out=tmp_path_factory.mktemp("dwk_run") / "r",
+            eval_stride=4, options={"checkpoint": str(out / "model.pt")}, interval=schedule.get("interval", 1),
+            window=schedule.get("window"))
+    assert np.isfinite(m["mpjpe_mm"]["avg"])
+    assert m["schedule"]["kind"] == ("nonuniform" if "window" in schedule else "interleaved")
