@@ -50,20 +50,22 @@ def test_groups_are_time_ordered_and_cover_the_captures():
         assert [int(g.frames[-1]) for g in sliding] == [int(c["frame"]) for c in s.captures][3:]
 
 
-def test_untrained_warper_full_equals_replicated_heatmaps(store):
-    # zero offsets and identity deform weights: the Warper returns the own heatmap, so "full" with an untrained
-    # model equals ablation "none" (replicated heatmaps)
+def test_untrained_warper_returns_its_input(store):
+    # zero offsets and identity deform weights: an untrained Warper returns the heatmap it warps, so "full"
+    # equals ablation "fusion" when it warps the fused map (default) and "none" when it warps the own heatmap
     from dwbench.methods.densewarper.method import CPU_ARCH
     from dwbench.methods.densewarper.model import DenseWarperModel
 
     with open_store(store) as st:
         seq = st.sequence(st.sequence_names(split="test")[0])
         s = make_schedule("interleaved", seq.n_frames, 4, interval=1)
-        none = get_method("densewarper", ablation="none").predict(seq, SB, s)
-        m = get_method("densewarper", ablation="fusion")
-        m._model = DenseWarperModel(n_joints=17, heatmap_size=64, ablation="full", **CPU_ARCH).eval()
-        full = m.predict(seq, SB, s)
-    assert np.abs(full - none).max() < 1e-3
+        ref = {ab: get_method("densewarper", ablation=ab).predict(seq, SB, s) for ab in ("none", "fusion")}
+        assert np.abs(ref["none"] - ref["fusion"]).max() > 1.0
+        for warp_input, same_as in (("fused", "fusion"), ("own", "none")):
+            m = get_method("densewarper", ablation="fusion")
+            m._model = DenseWarperModel(n_joints=17, heatmap_size=64, ablation="full", warp_input=warp_input,
+                                        **CPU_ARCH).eval()
+            assert np.abs(m.predict(seq, SB, s) - ref[same_as]).max() < 1e-3, warp_input
 
 
 def test_stream_equals_batch_sliding(store, trained):

@@ -77,7 +77,7 @@ def test_mode_index_is_official_order():
 def test_model_forward_ablations_and_modes():
     torch.manual_seed(2)
     B, V, J, S = 2, 3, 3, 16
-    m = DenseWarperModel(n_views=V, n_joints=J, heatmap_size=S, channels=4, blocks=1).eval()
+    m = DenseWarperModel(n_views=V, n_joints=J, heatmap_size=S, channels=4, blocks=1, warp_input="own").eval()
     for i, w in enumerate(m.warpers):  # each mode scales its output differently: detects mode mix-ups
         with torch.no_grad():
             w.deform_weight.mul_(i + 2)
@@ -88,6 +88,13 @@ def test_model_forward_ablations_and_modes():
             for n in range(V):
                 want = h[:, v] if n == v else (m.mode_index(v, n) + 2) * h[:, v]
                 torch.testing.assert_close(out[:, v, n], want, atol=1e-5, rtol=1e-5)
+        m.warp_input = "fused"  # the default: the warps move the fused map
+        out = m(h, fused)
+        for v in range(V):
+            for n in range(V):
+                if n != v:
+                    torch.testing.assert_close(out[:, v, n], (m.mode_index(v, n) + 2) * fused[:, v, n],
+                                               atol=1e-5, rtol=1e-5)
         m.ablation = "none"
         torch.testing.assert_close(m(h, fused), h[:, :, None].expand(B, V, V, J, S, S))
         m.ablation = "fusion"

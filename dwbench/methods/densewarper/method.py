@@ -66,7 +66,8 @@ def load_densewarper(checkpoint, schedule=None) -> tuple[DenseWarperModel, dict]
     blob = load_model_file(checkpoint, METHOD)
     if schedule is not None:
         check_compatible(blob["config"], schedule_key(schedule), Path(checkpoint))
-    arch = blob["config"]["arch"]
+    # checkpoints written before the warp_input option warped the own heatmap
+    arch = {"warp_input": "own", **blob["config"]["arch"]}
     model = DenseWarperModel(**arch)
     try:
         model.load_state_dict(blob["state_dict"])
@@ -209,6 +210,8 @@ class DenseWarperTask:
         input: must be ``sparse``; ``interval`` K or ``window`` X (non-uniform, with ``seed``).
         arch: ``cpu`` (default), ``official``, or explicit ``channels``/``blocks``/``offset_stride``.
         fusion, lam: which fused maps the Warpers learn from (paper formula by default).
+        warp_input: ``fused`` (default: the warps move the fused map, so training starts from the fusion-only
+            result) or ``own`` (the official code: the warps move the view's own captured heatmap).
         group_stride: use every n-th training group (official 20); val_stride: every n-th test group.
         loss_target: ``target-frame`` (default) or ``own-frame`` (official code's supervision).
         max_val_sequences: validate on at most this many test sequences.
@@ -218,7 +221,8 @@ class DenseWarperTask:
 
     def __init__(self, store, *, source: str = "gt", input: str = "sparse", interval=1, window=None, seed=0,
                  arch: str = "cpu", channels=None, blocks=None, offset_stride=None, fusion: str = "paper",
-                 lam=0.5, group_stride=20, val_stride=64, loss_target: str = "target-frame",
+                 lam=0.5, warp_input: str = "fused", group_stride=20, val_stride=64,
+                 loss_target: str = "target-frame",
                  max_val_sequences=4, **unknown):
         from ...schedule import make_schedule
 
@@ -252,7 +256,8 @@ class DenseWarperTask:
                                self.store_path)
         self.size = first.heatmap_size(source)
         self.arch = {"n_views": self.store.n_views, "n_joints": len(self.store.joint_names),
-                     "heatmap_size": self.size, "lam": float(lam), "fusion": fusion, **base}
+                     "heatmap_size": self.size, "lam": float(lam), "fusion": fusion, "warp_input": warp_input,
+                     **base}
         kind = "nonuniform" if self.window else "interleaved"
 
         def schedule_for(seq):

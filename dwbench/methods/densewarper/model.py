@@ -30,11 +30,16 @@ class DenseWarperModel(nn.Module):
         fusion: ``"paper"`` or ``"official"`` (which fused maps the model is trained on).
         warper_impl: ``"fast"`` (:class:`~.warper.Warper`) or ``"reference"``.
         ablation: ``"none"`` (replicated heatmaps), ``"fusion"`` (fused maps, no warper), ``"full"``.
+        warp_input: which heatmap the deformable warps move: ``"fused"`` (default: Ĥ_v^n, so an untrained Warper
+            returns the fusion-only result and training starts from it) or ``"own"`` (the view's captured
+            heatmap, as the official code does: ``warp(x=own, y=fused)``; its untrained output is the
+            replicated heatmap).
     """
 
     def __init__(self, n_views: int = 4, n_joints: int = 17, heatmap_size: int = 64, channels: int = 32,
                  blocks: int = 4, lam: float = 0.5, fusion: str = "paper", offset_stride: int = 1,
-                 warper_impl: str = "fast", ablation: str = "full", dilations: tuple[int, ...] = DILATIONS):
+                 warper_impl: str = "fast", ablation: str = "full", dilations: tuple[int, ...] = DILATIONS,
+                 warp_input: str = "fused"):
         super().__init__()
         if fusion not in FUSIONS or ablation not in ABLATIONS or warper_impl not in ("fast", "reference"):
             raise DwbenchError(f"DenseWarperModel: fusion in {FUSIONS}, ablation in {ABLATIONS}, warper_impl in "
@@ -43,6 +48,9 @@ class DenseWarperModel(nn.Module):
             raise DwbenchError(f"DenseWarperModel: need at least 2 views, got {n_views}")
         self.n_views, self.n_joints, self.heatmap_size = n_views, n_joints, heatmap_size
         self.lam, self.fusion, self.ablation, self.warper_impl = lam, fusion, ablation, warper_impl
+        if warp_input not in ("fused", "own"):
+            raise DwbenchError(f"DenseWarperModel: warp_input must be 'fused' or 'own', got {warp_input!r}")
+        self.warp_input = warp_input
         cls = Warper if warper_impl == "fast" else WarperReference
         self.warpers = nn.ModuleList(cls(n_joints, channels, blocks, dilations, offset_stride)
                                      for _ in range(n_views * (n_views - 1)))
@@ -53,7 +61,7 @@ class DenseWarperModel(nn.Module):
         return {"n_views": self.n_views, "n_joints": self.n_joints, "heatmap_size": self.heatmap_size,
                 "channels": w["channels"], "blocks": w["blocks"], "dilations": tuple(w["dilations"]),
                 "offset_stride": w["offset_stride"], "lam": self.lam, "fusion": self.fusion,
-                "warper_impl": self.warper_impl, "ablation": self.ablation}
+                "warper_impl": self.warper_impl, "ablation": self.ablation, "warp_input": self.warp_input}
 
     def mode_index(self, source_view: int, target_frame_offset: int) -> int:
         """Warper index of temporal mode (view ``v`` captured at slot ``v`` -> frame slot ``n``), ``n != v``.
@@ -75,7 +83,8 @@ class DenseWarperModel(nn.Module):
         Returns:
             refined (B, V, V_frames, J, H, W): ``refined[b, v, v] = h[b, v]``; off the diagonal the
             replicated ``h[b, v]`` (ablation none), ``fused[b, v, n]`` (fusion) or
-            ``Warper_(v,n)(Φ = fused[b, v, n] - h[b, v], x = h[b, v])`` (full).
+            ``Warper_(v,n)(Φ = fused[b, v, n] - h[b, v], x)`` (full) with ``x = fused[b, v, n]``
+            (``warp_input="fused"``) or ``h[b, v]`` (``"own"``).
         """
         B, V, J, H, W = h.shape
         if V != self.n_views or J != self.n_joints or fused.shape != (B, V, V, J, H, W):
@@ -90,7 +99,8 @@ class DenseWarperModel(nn.Module):
                 elif self.ablation == "fusion":
                     cols.append(fused[:, v, n])
                 else:  # one mode per (v, n): the whole batch goes through its warper in one call
-                    cols.append(self.warpers[self.mode_index(v, n)](fused[:, v, n] - h[:, v], h[:, v]))
+                    x = fused[:, v, n] if self.warp_input == "fused" else h[:, v]
+                    cols.append(self.warpers[self.mode_index(v, n)](fused[:, v, n] - h[:, v], x))
             rows.append(torch.stack(cols, dim=1))
         return torch.stack(rows, dim=1)
 
