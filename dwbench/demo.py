@@ -46,12 +46,12 @@ class DemoTraining:
 
 
 TRAININGS = [
-    DemoTraining("mcc1", "interp-mcc", {"source": SB, "input": "sync", "interval": 1}, max_steps=150),
-    DemoTraining("adafuse", "adafuse", {"source": SB, "input": "full"}, max_steps=20),
-    DemoTraining("adafuse_sparse1", "adafuse", {"source": SB, "input": "sparse", "interval": 1}, max_steps=20),
+    DemoTraining("mcc1", "interp-mcc", {"source": SB, "input": "sync", "interval": 1}, max_steps=100),
+    DemoTraining("adafuse", "adafuse", {"source": SB, "input": "full"}, max_steps=10),
+    DemoTraining("adafuse_sparse1", "adafuse", {"source": SB, "input": "sparse", "interval": 1}, max_steps=10),
     DemoTraining("densewarper1", "densewarper", {"source": SB, "input": "sparse", "interval": 1,
                                                  "group_stride": 2, "val_stride": 16, "max_val_sequences": 2},
-                 max_steps=24, batch_size=2),
+                 max_steps=12, batch_size=2),
 ]
 
 RUNS = [
@@ -66,12 +66,12 @@ RUNS = [
     DemoRun("slerp1", "interp-slerp", "sync", 1),
     DemoRun("slerp6", "interp-slerp", "sync", 6),
     DemoRun("mcc1", "interp-mcc", "sync", 1, train="mcc1"),
-    DemoRun("adafuse_full", "adafuse", "full", train="adafuse", eval_stride=8),
-    DemoRun("adafuse_sparse", "adafuse", "sparse", 1, train="adafuse_sparse1", eval_stride=8),
-    DemoRun("dw_none", "densewarper", "sparse", 1, options={"ablation": "none"}, eval_stride=8),
-    DemoRun("dw_fusion", "densewarper", "sparse", 1, options={"ablation": "fusion"}, eval_stride=8),
+    DemoRun("adafuse_full", "adafuse", "full", train="adafuse", eval_stride=16),
+    DemoRun("adafuse_sparse", "adafuse", "sparse", 1, train="adafuse_sparse1", eval_stride=16),
+    DemoRun("dw_none", "densewarper", "sparse", 1, options={"ablation": "none"}, eval_stride=16),
+    DemoRun("dw_fusion", "densewarper", "sparse", 1, options={"ablation": "fusion"}, eval_stride=16),
     DemoRun("dw_full", "densewarper", "sparse", 1, options={"ablation": "full"}, train="densewarper1",
-            eval_stride=8),
+            eval_stride=16),
 ]
 
 
@@ -109,6 +109,7 @@ def run_demo(out: str | Path = "demo_out", *, max_frames: int | None = 200, quie
                          options=dict(tr.options))
         checkpoints[tr.name] = folder / "model.pt"
     results, run_dirs = {}, []
+    (out / "runs").mkdir(exist_ok=True)
     for r in RUNS:
         if r.method not in have or (r.train and r.train not in checkpoints):
             continue
@@ -125,7 +126,8 @@ def run_demo(out: str | Path = "demo_out", *, max_frames: int | None = 200, quie
         run_dirs.append(folder)
     echo("[4/4] report ...")
     tables = []
-    for kind, names in (("per-action", [n for n in results]),
+    # per-action rows at interval 1 only (the paper's per-action tables); the interval table shows the rest
+    for kind, names in (("per-action", [n for n in results if results[n]["interval"] == 1]),
                         ("interval", [n for n in results if results[n]["source"] == SB]),
                         ("ablation", [n for n in results if n.startswith("dw_")])):
         dirs = [out / "runs" / n for n in names]
