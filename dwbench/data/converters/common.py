@@ -79,6 +79,20 @@ def longest_uniform_run(frames: np.ndarray) -> tuple[np.ndarray, int]:
     return frames[starts[k]:ends[k]], step
 
 
+def frames_seen_by_all(views: dict, where: str, path) -> tuple[list, np.ndarray, int]:
+    """Views (sorted) and the frames every one of them has, kept as their longest equally spaced run.
+
+    ``views`` maps a view id to its frame numbers. Returns ``(view_ids, frames, step)``; raises DwbenchError naming
+    ``where`` when no frame is seen by every view.
+    """
+    view_ids = sorted(views)
+    common = sorted(set.intersection(*(set(views[v]) for v in view_ids)))
+    frames, step = longest_uniform_run(np.array(common))
+    if frames.size == 0:
+        raise DwbenchError(f"{where}: no frame is seen by every camera", path)
+    return view_ids, frames, step
+
+
 def to_h36m17_2d(kp: np.ndarray, layout: str, path) -> tuple[np.ndarray, np.ndarray]:
     """2D keypoints (*, J, 2) px in ``layout`` -> ((*, 17, 2) px in h36m17 order, (*, 17) confidence).
 

@@ -29,7 +29,7 @@ from ...errors import DwbenchError
 from ...geometry.camera import Camera, camera_to_world, load_h36m_cameras
 from ..sequence import SequenceData
 from ..specs import action_from_id, default_split
-from .common import check_finite, load_pickle, longest_uniform_run, make_source
+from .common import check_finite, frames_seen_by_all, load_pickle, make_source
 
 FPS = 50.0
 VIEW_TOLERANCE_MM = 5.0
@@ -97,11 +97,7 @@ def load_toolbox(labels: str | Path, cameras: str | Path | None = None, *,
         subject = f"S{s}"
         if subjects is not None and subject not in subjects:
             continue
-        view_ids = sorted(views)
-        common = sorted(set.intersection(*(set(views[v]) for v in view_ids)))
-        frames, step = longest_uniform_run(np.array(common))
-        if frames.size == 0:
-            raise DwbenchError(f"{subject} action {a} subaction {sa}: no frame is seen by every camera", path)
+        view_ids, frames, step = frames_seen_by_all(views, f"{subject} action {a} subaction {sa}", path)
         cam_list = []
         for v in view_ids:
             if cams is not None:

@@ -28,7 +28,7 @@ from ...errors import DwbenchError
 from ...geometry.camera import Camera, camera_to_world
 from ..sequence import SequenceData
 from ..specs import default_split, split_action
-from .common import check_finite, load_npz, load_pickle, longest_uniform_run, make_source
+from .common import check_finite, frames_seen_by_all, load_npz, load_pickle, make_source
 
 FPS = 50.0
 VIEW_TOLERANCE_MM = 5.0
@@ -96,11 +96,7 @@ def load_mmpose_h36m(npz: str | Path, cameras: str | Path, *, subjects: list[str
     for (subject, seq), views in sorted(groups.items()):
         if subjects is not None and subject not in subjects:
             continue
-        cam_ids = sorted(views)
-        common = sorted(set.intersection(*(set(views[c]) for c in cam_ids)))
-        frames, step = longest_uniform_run(np.array(common))
-        if frames.size == 0:
-            raise DwbenchError(f"{subject} {seq}: no frame is seen by every camera", path)
+        cam_ids, frames, step = frames_seen_by_all(views, f"{subject} {seq}", path)
         cams = []
         for c in cam_ids:
             if (subject, c) not in cam_dict:
