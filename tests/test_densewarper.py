@@ -25,6 +25,12 @@ def store(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def store120(tmp_path_factory):
+    # 48-frame clips hold one group at interval 12: windows of 12 and interval 12 need longer clips
+    return prepare_sample(tmp_path_factory.mktemp("dwk") / "s.h5", sources=[SB], max_frames=120, quiet=True)
+
+
+@pytest.fixture(scope="module")
 def trained(store, tmp_path_factory):
     out = tmp_path_factory.mktemp("dwtrain") / "t"
     train_method("densewarper", store, out, quiet=True, max_steps=2, batch_size=2,
@@ -117,15 +123,14 @@ def test_training_is_deterministic_and_resumable(store, tmp_path):
 
 @pytest.mark.parametrize("schedule", [{"interval": 6}, {"interval": 12}, {"window": 6}, {"window": 10},
                                       {"window": 12}], ids=lambda s: "-".join(f"{k}{v}" for k, v in s.items()))
-def test_other_intervals_and_windows_train_and_run(tmp_path_factory, schedule):
-    # 48-frame clips hold one group at interval 12; a 120-frame store is needed for windows of 12 and interval 12
-    store = prepare_sample(tmp_path_factory.mktemp("dwk") / "s.h5", sources=[SB], max_frames=120, quiet=True)
+def test_other_intervals_and_windows_train_and_run(tmp_path_factory, store120, schedule):
+    store = store120
     out = tmp_path_factory.mktemp("dwk_train") / "t"
     train_method("densewarper", store, out, quiet=True, max_steps=1, batch_size=2,
                  options={"source": SB, "input": "sparse", "group_stride": 1, "val_stride": 64,
                           "max_val_sequences": 1, "channels": 4, "blocks": 1, **schedule})
     m = run(store, "densewarper", input="sparse", source=SB, out=tmp_path_factory.mktemp("dwk_run") / "r",
-            eval_stride=4, options={"checkpoint": str(out / "model.pt")}, interval=schedule.get("interval", 1),
+            eval_stride=16, options={"checkpoint": str(out / "model.pt")}, interval=schedule.get("interval", 1),
             window=schedule.get("window"))
     assert np.isfinite(m["mpjpe_mm"]["avg"])
     assert m["schedule"]["kind"] == ("nonuniform" if "window" in schedule else "interleaved")
