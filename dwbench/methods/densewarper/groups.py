@@ -101,7 +101,7 @@ def group_inputs(seq, source: str, groups: list[Group], fusion: str = "paper", l
     """Read heatmaps and fuse them across views for each group (no learned parameters here).
 
     ``fusion``: ``"paper"`` (Ĥ_v^n = λ H_v^n + (1-λ)/M Σ_u max_epiline H_u^n) or ``"official"``
-    (0.5 E[v, u_n] + 0.5 h_v); see :mod:`.fusion`.
+    (0.5 E[v, u_n] + 0.5 h_v), see :mod:`.fusion`; ``"none"`` skips fusion (``fused`` is ``h`` replicated).
     """
     if not seq.has_heatmaps(source):
         raise DwbenchError(f"{seq.name}: source {source!r} has no heatmaps; prepare the store with "
@@ -114,6 +114,8 @@ def group_inputs(seq, source: str, groups: list[Group], fusion: str = "paper", l
     h = h.view(B, M, *h.shape[1:])
     all_affines = seq.heatmap_affine(source)
     affines = all_affines[views, frames].astype(np.float64)
+    if fusion == "none":  # nothing reads the fused maps (ablation none): skip the epipolar work
+        return GroupInputs(h=h, fused=h.unsqueeze(2).expand(B, M, M, *h.shape[2:]), affines=affines)
     fused = []
     for b in range(B):
         cams = [seq.cameras[int(v)].with_affine(affines[b, r], (size, size)) for r, v in enumerate(views[b])]

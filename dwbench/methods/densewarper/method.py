@@ -55,6 +55,11 @@ def _bool(value) -> bool:
     raise DwbenchError(f"{METHOD}: expected true/false, got {value!r}")
 
 
+def _fusion_of(model: DenseWarperModel) -> str:
+    """The fusion the model's forward reads: none for ablation ``none``, which never looks at fused maps."""
+    return "none" if model.ablation == "none" else model.fusion
+
+
 def schedule_key(schedule) -> dict:
     """What a checkpoint must match: the schedule kind, interval and window it was trained for."""
     return {"schedule_kind": schedule.kind, "interval": int(schedule.interval),
@@ -157,7 +162,7 @@ class DenseWarper(Method):
         with torch.no_grad():
             for i in range(0, len(groups), bs):
                 chunk = groups[i:i + bs]
-                inp = group_inputs(seq, source, chunk, model.fusion, model.lam)
+                inp = group_inputs(seq, source, chunk, _fusion_of(model), model.lam)
                 refined = model(inp.h, inp.fused)
                 out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, _bool(self.options["weighted"])))
         self._n_groups += len(groups)
@@ -173,7 +178,7 @@ class DenseWarper(Method):
         with torch.no_grad():
             for g in groups:
                 t0 = time.perf_counter()
-                inp = group_inputs(seq, source, [g], model.fusion, model.lam)
+                inp = group_inputs(seq, source, [g], _fusion_of(model), model.lam)
                 refined = model(inp.h, inp.fused)
                 out.append(decode_targets(refined, [g], inp.affines, seq.cameras, _bool(self.options["weighted"])))
                 self._latency_ms.append((time.perf_counter() - t0) * 1000.0)
