@@ -23,3 +23,14 @@ def motion_dir(shared_dir) -> Path:
     if not (d / "S9.npz").exists():
         pytest.skip("../shared/data/h36m_motion is not available")
     return d
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Tiny networks: a second torch thread only adds contention on a shared 2-core machine."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
