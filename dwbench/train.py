@@ -31,6 +31,8 @@ from .provenance import provenance
 CHECKPOINT = "checkpoint.pt"
 FINAL = "model.pt"
 LOG = "train_log.jsonl"
+# wall-clock seconds of training at each validation: kept apart from the log, which must be identical across runs
+TIMING = "train_timing.jsonl"
 
 
 class TrainTask(Protocol):
@@ -72,6 +74,8 @@ class TrainConfig:
         max_steps: stop after this many steps in total (None: run all epochs).
         seed: random seed.
         grad_clip: max gradient norm (None: no clipping).
+        val_every: also validate every this many steps, and once before the first step (the curve's
+            starting point); None validates at the end of each epoch only.
     """
 
     epochs: int = 5
@@ -84,9 +88,13 @@ class TrainConfig:
     max_steps: int | None = None
     seed: int = 0
     grad_clip: float | None = None
+    val_every: int | None = None
 
     def to_dict(self) -> dict:
-        return dict(self.__dict__)
+        d = dict(self.__dict__)
+        if d["val_every"] is None:  # checkpoints written before the option resume unchanged
+            del d["val_every"]
+        return d
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
@@ -96,9 +104,14 @@ def _atomic_save(obj: Any, path: Path) -> None:
 
 
 def _write_log(out: Path, log: list[dict]) -> None:
-    tmp = out / (LOG + ".tmp")
-    tmp.write_text("".join(json.dumps(row) + "\n" for row in log))
-    os.replace(tmp, out / LOG)
+    _write_lines(out / LOG, log)
+
+
+def _write_lines(path: Path, rows: list[dict]) -> None:
+    """JSON lines, atomically."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(json.dumps(row) + "\n" for row in rows))
+    os.replace(tmp, path)
 
 
 def lr_at(cfg: TrainConfig, epoch: int) -> float:
@@ -168,7 +181,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
     if cfg.max_steps is not None:
         total = min(total, cfg.max_steps)
 
-    step, log = 0, []
+    step, log, timing, elapsed = 0, [], [], 0.0
     ck_path = out / CHECKPOINT
     if ck_path.exists():
         ck = torch.load(ck_path, map_location="cpu", weights_only=False)
@@ -179,12 +192,14 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         model.load_state_dict(ck["state_dict"])
         optim.load_state_dict(ck["optimizer"])
         step, log = ck["step"], ck["log"]
+        timing, elapsed = ck.get("timing", []), ck.get("elapsed_s", 0.0)
 
     def save_checkpoint():
         _atomic_save({"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(),
                       "state_dict": model.state_dict(), "optimizer": optim.state_dict(),
-                      "step": step, "log": log}, ck_path)
+                      "step": step, "log": log, "timing": timing, "elapsed_s": elapsed}, ck_path)
         _write_log(out, log)
+        _write_lines(out / TIMING, timing)
 
     prev_det = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -202,6 +217,12 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
     try:
         with progress:
             bar = progress.add_task(task.method, total=total, completed=step, loss="-")
+            if cfg.val_every and step == 0 and not log:
+                model.eval()
+                with torch.no_grad():
+                    log.append({"step": 0, **task.validate(model)})
+                timing.append({"step": 0, "elapsed_s": 0.0})
+            t_last = time.time()
             while step < total:
                 epoch, within = divmod(step, steps_per_epoch)
                 perm = np.random.default_rng([cfg.seed, epoch]).permutation(n_items)
@@ -221,10 +242,14 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
                 step += 1
                 row = {"step": step, "epoch": epoch, "loss": float(loss.item()), "lr": lr_at(cfg, epoch)}
                 end_of_epoch = step % steps_per_epoch == 0 or step == total
-                if end_of_epoch:
+                now = time.time()
+                elapsed, t_last = elapsed + now - t_last, now  # validation time is not training time
+                if end_of_epoch or (cfg.val_every and step % cfg.val_every == 0):
                     model.eval()
                     with torch.no_grad():
                         row.update(task.validate(model))
+                    timing.append({"step": step, "elapsed_s": round(elapsed, 3)})
+                    t_last = time.time()
                 log.append(row)
                 progress.update(bar, advance=1, loss=f"{row['loss']:.4g}")
                 if step % cfg.checkpoint_every == 0 or end_of_epoch or step == total or interrupted:
@@ -241,9 +266,10 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
               "state_dict": model.state_dict(), "log": log,
               "provenance": provenance(config={"task": task_cfg, "train": cfg.to_dict()}, seed=cfg.seed,
                                        inputs=inputs),
-              "train_seconds_this_session": time.time() - t_start}
+              "train_seconds_this_session": time.time() - t_start, "train_seconds": elapsed, "timing": timing}
     _atomic_save(record, out / FINAL)
     _write_log(out, log)
+    _write_lines(out / TIMING, timing)
     (out / "train_summary.json").write_text(json.dumps(
         {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(), "steps": step,
          "final": log[-1] if log else None, "provenance": record["provenance"]}, indent=2, default=str))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -128,3 +129,21 @@ def test_sigkill_then_resume(tmp_path):
     ref = train(ToyTask(), tmp_path / "ref", CFG, quiet=True)
     for k in ref["state_dict"]:
         assert torch.equal(ref["state_dict"][k], resumed["state_dict"][k]), k
+
+
+def test_val_every_logs_the_curve_from_step_zero_and_resumes_to_the_same_log(tmp_path):
+    cfg = TrainConfig(**{**CFG.to_dict(), "val_every": 5})
+    ref = train(ToyTask(), tmp_path / "ref", cfg, quiet=True)
+    val_steps = [r["step"] for r in ref["log"] if "val_mse" in r]
+    # before the first step, every 5 steps, and at each epoch end (8 steps per epoch)
+    assert val_steps == [0, 5, 8, 10, 15, 16, 20, 24]
+    start, end = ref["log"][0]["val_mse"], ref["log"][-1]["val_mse"]
+    assert end < start  # the toy regression learns: the curve is not flat by construction
+    timing = [json.loads(line) for line in (tmp_path / "ref" / "train_timing.jsonl").read_text().splitlines()]
+    assert [t["step"] for t in timing] == val_steps
+    assert all(b["elapsed_s"] >= a["elapsed_s"] for a, b in zip(timing, timing[1:]))
+    with pytest.raises(RuntimeError):
+        train(ToyTask(crash_at=12), tmp_path / "run", cfg, quiet=True)
+    again = train(ToyTask(), tmp_path / "run", cfg, quiet=True)
+    assert again["log"] == ref["log"]
+    assert (tmp_path / "run" / "train_log.jsonl").read_text() == (tmp_path / "ref" / "train_log.jsonl").read_text()
