@@ -13,6 +13,9 @@ train:
 # `--quick`: a few training steps, every 4th group scored (small enough for 2 cores in minutes).
 quick:
   run: {eval_stride: 4}
+  # ...or a larger stride, so that at most about this many test frames are scored per cell (a store of all of
+  # S9's motion holds ~60,000 test frames: stride 30 there)
+  eval_frames: 2000
   train:
     max_steps: 4
     epochs: 1

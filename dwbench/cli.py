@@ -173,7 +173,11 @@ def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir):
 def _prepare_options(f):
     """Options shared by every ``prepare`` subcommand."""
     f = click.option("--quiet", is_flag=True, help="No progress bar.")(f)
+    f = click.option("--jobs", type=int, default=0, show_default=True, help="Worker processes writing sequences "
+                     "side by side (0 = one per CPU; the store is the same for every value).")(f)
     f = click.option("--seed", type=int, default=0, show_default=True, help="Seed of synthetic sources.")(f)
+    f = click.option("--truncate", default="3", show_default=True, help="Cut each heatmap Gaussian to a window "
+                     "of +-N sigma (3 = the official generator's), or 'none' for whole Gaussians.")(f)
     f = click.option("--sigma", type=float, default=None, help="Heatmap Gaussian sigma, heatmap px "
                      "[default: heatmap size / 32, i.e. 2 at 64]")(f)
     f = click.option("--crop", "crop_size", type=int, default=256, show_default=True,
@@ -186,6 +190,18 @@ def _prepare_options(f):
                      help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N], or one the data provides.")(f)
     f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
     return f
+
+
+def _store_options(opts: dict) -> dict:
+    """The ``_prepare_options`` of a command as :func:`dwbench.data.prepare.build_store` keywords."""
+    opts = dict(opts)
+    opts["sources"] = list(opts["sources"])
+    t = str(opts["truncate"]).strip().lower()
+    try:
+        opts["truncate"] = None if t == "none" else float(t)
+    except ValueError:
+        raise click.BadParameter(f"--truncate must be a number of sigmas or 'none', got {t!r}") from None
+    return opts
 
 
 @cli.group("prepare", epilog="""\b
@@ -204,12 +220,11 @@ Example:
   dwbench prepare sample --out runs/sample_sb.h5 --source gt --source synthetic:sb-like --heatmaps dense""")
 @_prepare_options
 @click.option("--max-frames", type=int, default=None, help="Keep only the first N frames of each sequence.")
-def prepare_sample_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, max_frames):
+def prepare_sample_cmd(out, max_frames, **store):
     """The embedded sample: 10 s of every action of S1 (train) and S9 (test), real Human3.6M cameras."""
     from .data.prepare import prepare_sample
 
-    path = prepare_sample(out, sources=list(sources), heatmaps=heatmaps, heatmap_size=heatmap_size,
-                          crop_size=crop_size, sigma=sigma, seed=seed, max_frames=max_frames, quiet=quiet)
+    path = prepare_sample(out, max_frames=max_frames, **_store_options(store))
     click.echo(f"wrote {path}")
 
 
@@ -223,15 +238,12 @@ Example:
 @click.option("--max-frames", type=int, default=None, help="Keep only the first N frames of each sequence.")
 @click.option("--skip-outside", is_flag=True, help="Leave out (with a warning) sequences with a joint outside "
               "an image, instead of stopping.")
-def prepare_motion_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, motion_dir, subjects,
-                       rig, max_frames, skip_outside):
+def prepare_motion_cmd(out, motion_dir, subjects, rig, max_frames, skip_outside, **store):
     """Human3.6M motion (../shared/data/h36m_motion) seen by a camera rig (default: the real H36M cameras)."""
     from .data.prepare import prepare_motion
 
-    subject_list = [s.strip() for s in subjects.split(",") if s.strip()] if subjects else None
-    path = prepare_motion(motion_dir, out, subjects=subject_list, rig=rig, max_frames=max_frames,
-                          sources=list(sources), heatmaps=heatmaps, heatmap_size=heatmap_size,
-                          crop_size=crop_size, sigma=sigma, seed=seed, quiet=quiet, skip_outside=skip_outside)
+    path = prepare_motion(motion_dir, out, subjects=_csv(subjects), rig=rig, max_frames=max_frames,
+                          skip_outside=skip_outside, **_store_options(store))
     click.echo(f"wrote {path}")
 
 
@@ -272,17 +284,15 @@ Examples:
 @click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S9,S11 [default: all].")
 @click.option("--split", type=click.Choice(["train", "test", "all"]), default="all", show_default=True,
               help="Keep only the sequences of this split (train S1,S5-S8; test S9,S11).")
-def prepare_h36m_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, positions_3d,
-                     positions_2d, toolbox_pkl, toolbox_cameras, mmpose_npz, mmpose_cameras, expmap_dir, subjects,
-                     split):
+def prepare_h36m_cmd(out, positions_3d, positions_2d, toolbox_pkl, toolbox_cameras, mmpose_npz, mmpose_cameras,
+                     expmap_dir, subjects, split, **store):
     """Human3.6M from a published release (VideoPose3D, H36M-Toolbox, mmpose or the exp-map text files)."""
     from .data.converters.prepare import prepare_h36m
 
-    path = prepare_h36m(out, split=split, subjects=_csv(subjects), sources=list(sources), heatmaps=heatmaps,
-                        heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed, quiet=quiet,
-                        positions_3d=positions_3d, positions_2d=list(positions_2d), toolbox_pkl=toolbox_pkl,
-                        toolbox_cameras=toolbox_cameras, mmpose_npz=mmpose_npz, mmpose_cameras=mmpose_cameras,
-                        expmap_dir=expmap_dir)
+    path = prepare_h36m(out, split=split, subjects=_csv(subjects), positions_3d=positions_3d,
+                        positions_2d=list(positions_2d), toolbox_pkl=toolbox_pkl, toolbox_cameras=toolbox_cameras,
+                        mmpose_npz=mmpose_npz, mmpose_cameras=mmpose_cameras, expmap_dir=expmap_dir,
+                        **_store_options(store))
     click.echo(f"wrote {path}")
 
 
@@ -295,8 +305,7 @@ Examples:
 @click.option("--views", default="0,2,7,8", show_default=True, help="Comma-separated camera indices.")
 @click.option("--test", is_flag=True, help="The monocular test set TS*/annot_data.mat instead.")
 @click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S1,S2 or TS1 [default: all].")
-def prepare_3dhp_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, seed, quiet, root, views, test,
-                     subjects):
+def prepare_3dhp_cmd(out, root, views, test, subjects, **store):
     """MPI-INF-3DHP: training sequences seen by the chosen views, or the test set."""
     from .data.converters.prepare import prepare_3dhp
 
@@ -304,9 +313,7 @@ def prepare_3dhp_cmd(out, sources, heatmaps, heatmap_size, crop_size, sigma, see
         view_list = tuple(int(v) for v in _csv(views) or ())
     except ValueError:
         raise click.BadParameter(f"--views must be comma-separated integers, got {views!r}") from None
-    path = prepare_3dhp(root, out, views=view_list, test=test, subjects=_csv(subjects), sources=list(sources),
-                        heatmaps=heatmaps, heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed,
-                        quiet=quiet)
+    path = prepare_3dhp(root, out, views=view_list, test=test, subjects=_csv(subjects), **_store_options(store))
     click.echo(f"wrote {path}")
 
 
@@ -325,6 +332,8 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--interval", type=int, default=None, help="Frames K between capture slots (default 1).")
 @click.option("--epochs", type=int, default=None, help="Passes over the training items (method default).")
 @click.option("--max-steps", type=int, default=None, help="Stop after this many steps in total.")
+@click.option("--val-every", type=int, default=None,
+              help="Also validate every N steps and before the first (the convergence curve).")
 @click.option("--batch-size", type=int, default=None, help="Items per step (method default).")
 @click.option("--lr", type=float, default=None, help="Adam learning rate (method default).")
 @click.option("--seed", type=int, default=None, help="Random seed (default 0).")
@@ -333,18 +342,18 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Training option (repeatable).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Training folder (model.pt).")
-def train_cmd(method, store, source, input_, interval, epochs, max_steps, batch_size, lr, seed, width, loss, option,
-              quiet, out):
+def train_cmd(method, store, source, input_, interval, epochs, max_steps, val_every, batch_size, lr, seed, width, loss,
+              option, quiet, out):
     """Train a learned METHOD on the store's train split into --out (resumable)."""
     from .methods import train_method
     from .runner import method_options
 
-    rec = train_method(method, store, out, quiet=quiet, epochs=epochs, max_steps=max_steps, batch_size=batch_size,
-                       lr=lr, seed=seed, options=method_options(option, source=source, input=input_,
+    rec = train_method(method, store, out, quiet=quiet, epochs=epochs, max_steps=max_steps, val_every=val_every,
+                       batch_size=batch_size, lr=lr, seed=seed, options=method_options(option, source=source, input=input_,
                                                                 interval=interval, width=width, loss=loss))
     last = rec["log"][-1] if rec["log"] else {}
     val = {k: round(v, 3) for k, v in last.items() if k.startswith("val_") and isinstance(v, float)}
-    click.echo(f"trained {method}: {len(rec['log'])} steps, loss {last.get('loss', float('nan')):.4g} {val} -> {out}")
+    click.echo(f"trained {method}: {last.get('step', 0)} steps, loss {last.get('loss', float('nan')):.4g} {val} -> {out}")
 
 
 def _echo_sweep(result: dict) -> None:

@@ -8,6 +8,7 @@ in; methods missing from the registry (or left out by ``methods``) are skipped w
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Callable, Iterable
@@ -61,7 +62,8 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
 
     Args:
         store: the store path; its 2D sources replace ``source: all`` / ``source: main``.
-        quick: apply the spec's ``quick`` overrides (few training steps, ``eval_stride``).
+        quick: apply the spec's ``quick`` overrides (few training steps, ``eval_stride``, raised so that about
+            ``eval_frames`` frames of the split are scored per cell).
         methods: restrict to these methods (default: every one in the registry).
         spec: a loaded reproduce YAML (default :func:`load_spec`).
     Returns:
@@ -73,6 +75,8 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
     spec = spec or load_spec()
     with open_store(store) as s:
         sources = s.sources()
+        split = (spec.get("run") or {}).get("split", "test")
+        test_frames = sum(s.sequence(n).n_frames for n in s.sequence_names(split=split))
     main = main_source(sources)
     registry = set(available())
     allowed = registry if methods is None else set(methods)
@@ -100,6 +104,9 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
         q = spec.get("quick") or {}
         config["run"].update(q.get("run") or {})
         config["train"] = _merge(config["train"], q.get("train") or {})
+        if q.get("eval_frames"):  # a big store gets a larger stride, so that --quick stays minutes
+            config["run"]["eval_stride"] = max(int(config["run"].get("eval_stride", 1)),
+                                               math.ceil(test_frames / int(q["eval_frames"])))
     return config, sorted(set(notes))
 
 

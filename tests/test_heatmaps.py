@@ -76,6 +76,26 @@ def test_render_matches_reference(second):
     assert np.abs(fast - ref).max() < 1e-5
 
 
+@pytest.mark.parametrize("truncate", [None, 2.0, 3.0])
+def test_render_truncation_matches_reference(truncate):
+    rng = np.random.default_rng(7)
+    p = _random_params(rng, (2, 3), second=True)
+    fast, ref = render_heatmaps(p, 64, truncate), render_heatmaps_reference(p, 64, truncate)
+    assert np.abs(fast - ref).max() < 1e-5
+
+
+def test_truncation_window_by_hand():
+    p = np.array([[[20.3, 30.6, 2.0, 1.0], [0, 0, 1.0, 0.0]]], np.float32)
+    hm = render_heatmaps(p, 64, 3.0)
+    whole = render_heatmaps(p, 64, None)
+    v, u = np.mgrid[0:64, 0:64]
+    inside = (np.abs(u - 20.3) <= 6.0) & (np.abs(v - 30.6) <= 6.0)  # +-3 sigma, sigma 2
+    assert np.array_equal(hm[0][inside], whole[0][inside]) and np.all(hm[0][~inside] == 0)
+    assert inside.sum() == 12 * 12  # columns 15..26, rows 25..36
+    with pytest.raises(DwbenchError):
+        render_heatmaps(p, 64, 0.0)
+
+
 def test_render_direct_formula_one_pixel():
     p = np.array([[[10.3, 20.7, 2.0, 0.8], [30.0, 5.0, 3.0, 0.5]]], np.float32)
     hm = render_heatmaps(p, 48)

@@ -316,3 +316,35 @@ def test_heatmap_file_source_is_decoded_and_kept(tmp_path):
         build_store(seqs, tmp_path / "t.h5", dataset="sample", config={}, quiet=True,
                     sources=[f"heatmaps:{tmp_path / 'empty.npz'}"])
     assert not (tmp_path / "t.h5").exists()
+
+
+@pytest.mark.parametrize("mode", ["params", "dense"])
+def test_worker_processes_write_the_same_store(tmp_path, mode):
+    seqs = _seqs(5)
+    kw = dict(dataset="sample", sources=["gt", "synthetic:sb-like"], heatmaps=mode, heatmap_size=32,
+              config={"x": 1}, quiet=True)
+    one = build_store(seqs, tmp_path / "one.h5", jobs=1, **kw)
+    two = build_store(seqs, tmp_path / "two.h5", jobs=2, **kw)
+    _same(one, two)
+
+
+def test_a_worker_error_reaches_the_caller_as_the_same_error(tmp_path):
+    with pytest.raises(DwbenchError, match="nope"):  # raised in a worker process, pickled back
+        build_store(_seqs(3), tmp_path / "s.h5", dataset="sample", sources=["synthetic:nope"], jobs=2, quiet=True)
+    assert not (tmp_path / "s.h5").exists()
+
+
+def test_truncation_is_recorded_and_changes_the_part_key(tmp_path):
+    seqs = _seqs(2)
+    kw = dict(dataset="sample", sources=["gt"], heatmaps="params", heatmap_size=32, quiet=True)
+    cut = build_store(seqs, tmp_path / "cut.h5", **kw)
+    whole = build_store(seqs, tmp_path / "whole.h5", truncate=None, **kw)
+    with open_store(cut) as a, open_store(whole) as b:
+        sa, sb = a.sequence(seqs[0].name), b.sequence(seqs[0].name)
+        assert sa.heatmap_truncate("gt") == 3.0 and sb.heatmap_truncate("gt") is None
+        ha, hb = sa.heatmaps("gt", [0], [0])[0, 0], sb.heatmaps("gt", [0], [0])[0, 0]
+        # same peak, and the cut map is the whole one with its far tail set to zero
+        assert np.array_equal(ha.argmax(), hb.argmax())
+        assert np.all((ha == hb) | (ha == 0)) and (ha == 0).sum() > (hb == 0).sum()
+    with pytest.raises(DwbenchError, match="truncation"):
+        build_store(seqs, tmp_path / "bad.h5", truncate=-1, **kw)

@@ -27,6 +27,21 @@ def test_config_fills_sources_and_skips_absent_methods(tmp_path):
     assert config["run"]["eval_stride"] == spec["quick"]["run"]["eval_stride"]
 
 
+def test_quick_stride_grows_with_the_store(tmp_path):
+    store = tiny_store(tmp_path / "s.h5", 100)
+    spec = load_spec()
+    small, _ = reproduce_config(store, quick=True, spec=spec)
+    assert small["run"]["eval_stride"] == spec["quick"]["run"]["eval_stride"]  # few frames: the floor
+    tight = {**spec, "quick": {**spec["quick"], "eval_frames": 10}}
+    big, _ = reproduce_config(store, quick=True, spec=tight)
+    from dwbench.data.store import open_store
+    with open_store(store) as s:
+        frames = sum(s.sequence(n).n_frames for n in s.sequence_names(split="test"))
+    assert big["run"]["eval_stride"] == -(-frames // 10) > small["run"]["eval_stride"]
+    full, _ = reproduce_config(store, quick=False, spec=tight)
+    assert "eval_stride" not in full["run"]
+
+
 def test_reproduce_quick_lists_every_table(tmp_path):
     store = tiny_store(tmp_path / "s.h5", 100)
     r = reproduce(store, tmp_path / "rep", quick=True, methods=["triangulate"], max_parallel=2,

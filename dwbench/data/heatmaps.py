@@ -7,9 +7,13 @@ pixels (pixel centres at integers, ``u`` right, ``v`` down)::
 
 A mode is ``[x, y, sigma, amp]``. The modes live in the *original image* as ``[x_px, y_px, sigma_scale, amp]``
 (:attr:`dwbench.data.sequence.Source2D.modes`) and are mapped to heatmap pixels through the crop affine
-(:func:`heatmap_params`). Unlike the official DenseWarper / SimpleBaseline target generator, which rounds the
-centre to the nearest heatmap pixel (``int(x / 4 + 0.5)``) and cuts the Gaussian at 3 sigma, the centre here is
-sub-pixel and the Gaussian is not truncated, so :func:`decode_heatmaps` recovers sub-pixel centres.
+(:func:`heatmap_params`). Like the official DenseWarper / SimpleBaseline target generator, each mode is cut to
+the square window ``|u - x| <= t * sigma, |v - y| <= t * sigma`` (``truncate`` t, default 3, the generator's
+``tmp_size = 3 * sigma``); unlike it, the centre is sub-pixel (it rounds the centre to the nearest heatmap pixel),
+so :func:`decode_heatmaps` recovers sub-pixel centres. The cut is what keeps dense stores small: beyond 3 sigma a
+float16 Gaussian is a long tail of tiny non-zero values that no fast codec compresses (measured: 14.5 KiB per
+17-joint 64x64 frame-view untruncated vs 6.4 KiB at 3 sigma, Blosc LZ4). ``truncate=None`` renders the whole
+Gaussian (stores written before the option: they carry no ``heatmap_truncate`` attribute).
 """
 
 from __future__ import annotations
@@ -18,6 +22,10 @@ import numpy as np
 
 from ..errors import DwbenchError
 from ..geometry.camera import apply_affine, crop_affine
+
+
+# The official generator's window half-width, in sigmas.
+DEFAULT_TRUNCATE = 3.0
 
 
 def default_sigma(heatmap_size: int) -> float:
@@ -87,19 +95,34 @@ def heatmap_params(modes: np.ndarray, affine: np.ndarray, sigma: float) -> np.nd
     return out
 
 
-def _axis_gaussians(centre: np.ndarray, sigma: np.ndarray, size: int) -> np.ndarray:
-    """(*,) centres and sigmas -> (*, size) float32 ``exp(-(k - centre)^2 / (2 sigma^2))``, k = 0..size-1."""
+def _axis_gaussians(centre: np.ndarray, sigma: np.ndarray, size: int, truncate: float | None) -> np.ndarray:
+    """(*,) centres and sigmas -> (*, size) float32 ``exp(-(k - centre)^2 / (2 sigma^2))``, k = 0..size-1, zero
+    where ``|k - centre| > truncate * sigma``. The product of two cut axes is the square window of the 2-D cut."""
     k = np.arange(size, dtype=np.float32)
     d = k - centre[..., None]
-    return np.exp(d * d * (-0.5 / (sigma[..., None] * sigma[..., None])))
+    g = np.exp(d * d * (-0.5 / (sigma[..., None] * sigma[..., None])))
+    if truncate is not None:
+        g *= np.abs(d) <= np.float32(truncate) * sigma[..., None]  # (a multiply: faster than masked assignment)
+    return g
 
 
-def render_heatmaps(params: np.ndarray, size: int) -> np.ndarray:
+def _check_truncate(truncate: float | None) -> float | None:
+    if truncate is None:
+        return None
+    t = float(truncate)
+    if not np.isfinite(t) or t <= 0:
+        raise DwbenchError(f"heatmap truncation must be a positive number of sigmas (or none), got {truncate!r}")
+    return t
+
+
+def render_heatmaps(params: np.ndarray, size: int, truncate: float | None = DEFAULT_TRUNCATE) -> np.ndarray:
     """Render two-mode Gaussian heatmaps, separably (an outer product of two 1-D Gaussians per mode).
 
     Args:
         params: (*, J, 2, 4) ``[x, y, sigma, amp]`` in heatmap px (sigma > 0).
         size: H = W in px.
+        truncate: each mode is zero outside its square window of half-width ``truncate * sigma`` px (None: the
+            whole Gaussian).
 
     Returns:
         (*, J, size, size) float32. Deterministic elementwise arithmetic (no BLAS), so the same parameters give
@@ -108,9 +131,10 @@ def render_heatmaps(params: np.ndarray, size: int) -> np.ndarray:
     p = np.asarray(params, dtype=np.float32)
     if p.ndim < 3 or p.shape[-2:] != (2, 4):
         raise DwbenchError(f"render_heatmaps: params must be (*, J, 2, 4), got {p.shape}")
+    truncate = _check_truncate(truncate)
     sig = np.maximum(p[..., 2], np.float32(1e-3))
-    gx = _axis_gaussians(p[..., 0], sig, size)          # (*, J, 2, W)
-    gy = _axis_gaussians(p[..., 1], sig, size)          # (*, J, 2, H)
+    gx = _axis_gaussians(p[..., 0], sig, size, truncate)          # (*, J, 2, W)
+    gy = _axis_gaussians(p[..., 1], sig, size, truncate)          # (*, J, 2, H)
     gy *= p[..., 3, None]                               # amplitude on the short axis: W times fewer multiplies
     out = gy[..., 0, :, None] * gx[..., 0, None, :]
     # Skipping an all-zero second mode is exact: x + 0 * finite == x for the non-negative maps here.
@@ -140,16 +164,21 @@ def to_float16(hm: np.ndarray) -> np.ndarray:
         torch.set_num_threads(n)
 
 
-def render_heatmaps_reference(params: np.ndarray, size: int) -> np.ndarray:
+def render_heatmaps_reference(params: np.ndarray, size: int,
+                              truncate: float | None = DEFAULT_TRUNCATE) -> np.ndarray:
     """Straightforward full-grid version of :func:`render_heatmaps` (float64 maths, float32 out), for tests and
     the benchmark. params (*, J, 2, 4) heatmap px -> (*, J, size, size)."""
+    truncate = _check_truncate(truncate)
     p = np.asarray(params, dtype=np.float64)
     v, u = np.meshgrid(np.arange(size, dtype=np.float64), np.arange(size, dtype=np.float64), indexing="ij")
     out = np.zeros(p.shape[:-2] + (size, size))
     for m in range(2):
         x, y, s, a = (p[..., m, i][..., None, None] for i in range(4))
         s = np.maximum(s, 1e-3)
-        out += a * np.exp(-((u - x) ** 2 + (v - y) ** 2) / (2 * s ** 2))
+        g = a * np.exp(-((u - x) ** 2 + (v - y) ** 2) / (2 * s ** 2))
+        if truncate is not None:
+            g = np.where((np.abs(u - x) <= truncate * s) & (np.abs(v - y) <= truncate * s), g, 0.0)
+        out += g
     return out.astype(np.float32)
 
 

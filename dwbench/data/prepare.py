@@ -19,7 +19,8 @@ from ..errors import DwbenchError
 from ..geometry.camera import project
 from ..provenance import config_hash, provenance
 from . import specs
-from .heatmaps import crop_boxes, default_sigma, gt_modes, heatmap_affines, heatmap_params
+from .heatmaps import (DEFAULT_TRUNCATE, crop_boxes, default_sigma, gt_modes, heatmap_affines, heatmap_params,
+                       render_heatmaps)
 from .sequence import SequenceData, Source2D
 from .store import HEATMAP_MODES, SCHEMA_VERSION, SourceHeatmaps, StoreWriter
 
@@ -117,7 +118,7 @@ def make_source(seq: SequenceData, spec: str, gt2d: np.ndarray, seed: int) -> So
 
 
 def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, crop_size: int,
-                    sigma: float) -> SourceHeatmaps | None:
+                    sigma: float, truncate: float | None = DEFAULT_TRUNCATE) -> SourceHeatmaps | None:
     """Heatmap description of one source: modes -> params in heatmap px through the crop ``affine`` (V, T, 2, 3)."""
     if mode == "none":
         return SourceHeatmaps(mode="none", size=size, crop_size=crop_size, affine=affine)
@@ -129,7 +130,7 @@ def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, 
                               affine=np.asarray(src.heatmap_affine), dense=hm)
     modes = gt_modes(src.keypoints) if src.modes is None else np.asarray(src.modes, dtype=np.float32)
     return SourceHeatmaps(mode=mode, size=size, crop_size=crop_size, affine=affine,
-                          params=heatmap_params(modes, affine, sigma))
+                          params=heatmap_params(modes, affine, sigma), truncate=truncate)
 
 
 def _progress(quiet: bool):
@@ -148,10 +149,20 @@ def _progress(quiet: bool):
                     TextColumn("ETA"), TimeRemainingColumn(), disable=quiet, transient=False)
 
 
+def n_jobs(jobs: int | None) -> int:
+    """Worker processes for ``jobs``: 0 or None = one per CPU this process may use."""
+    if jobs is None or int(jobs) == 0:
+        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if int(jobs) < 0:
+        raise DwbenchError(f"--jobs must be >= 0 (0 = one per CPU), got {jobs}")
+    return int(jobs)
+
+
 def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, dataset: str, sources: list[str],
                 heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None,
-                seed: int = 0, config: dict | None = None, inputs: Iterable[str | os.PathLike] = (),
-                quiet: bool = False, total: int | None = None) -> Path:
+                truncate: float | None = DEFAULT_TRUNCATE, seed: int = 0, config: dict | None = None,
+                inputs: Iterable[str | os.PathLike] = (), quiet: bool = False, total: int | None = None,
+                jobs: int | None = 1) -> Path:
     """Write the store ``out`` from ``sequences`` (crash-safe and resumable, see :class:`StoreWriter`).
 
     Args:
@@ -162,11 +173,15 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
         heatmaps: ``none``, ``dense`` or ``params``.
         heatmap_size: H = W px; crop_size: the image crop side px they stand for (metadata).
         sigma: base Gaussian sigma in heatmap px (default :func:`dwbench.data.heatmaps.default_sigma`).
+        truncate: half-width in sigmas of each rendered mode's window (default 3, the official generator's;
+            None: whole Gaussians).
         seed: default seed of synthetic sources.
         config: the command's options, recorded in the provenance and the part key.
         inputs: input files, hashed into the provenance (so changed inputs never reuse old parts).
         quiet: hide the progress bar.
         total: number of sequences, for the progress bar's ETA (optional).
+        jobs: worker processes that render and write sequence parts side by side (0 = one per CPU). Each part
+            depends on its sequence only, so the store is identical for every ``jobs``.
 
     Returns:
         the store path.
@@ -181,16 +196,25 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
     if int(heatmap_size) < 4 or int(crop_size) < 1:
         raise DwbenchError(f"heatmap size must be >= 4 px and crop size >= 1 px, got {heatmap_size}, {crop_size}")
     sigma = default_sigma(heatmap_size) if sigma is None else float(sigma)
+    truncate = None if truncate is None else float(truncate)
+    render_heatmaps(np.ones((1, 2, 4), np.float32), 4, truncate)  # a bad truncation fails here, in one line
+    workers = n_jobs(jobs)
     options = {"dataset": dataset, "sources": names, "heatmaps": heatmaps, "heatmap_size": int(heatmap_size),
-               "crop_size": int(crop_size), "sigma": sigma, "seed": int(seed)}
+               "crop_size": int(crop_size), "sigma": sigma, "truncate": truncate, "seed": int(seed)}
     full_config = {**(config or {}), **options}
     prov = provenance(full_config, seed, inputs)
     key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
                        "version": prov["version"]})
+    render = {"heatmaps": heatmaps, "size": int(heatmap_size), "crop_size": int(crop_size), "sigma": sigma,
+              "truncate": truncate, "seed": int(seed)}
     skel = specs.skeleton("h36m17")
     writer = None
-    with _progress(quiet) as bar:
+    with _progress(quiet) as bar, _Workers(workers) as pool:
         task = bar.add_task(Path(out).name, total=total, frame_views=0)
+
+        def done(frame_views: int) -> None:
+            bar.update(task, advance=1, frame_views=bar.tasks[0].fields["frame_views"] + frame_views)
+
         for seq in sequences:
             seq.validate()
             if writer is None:
@@ -200,18 +224,76 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
             if seq.gt3d.shape[1] != skel.n_joints:
                 raise DwbenchError(f"{seq.name}: {seq.gt3d.shape[1]} joints, stores hold the {skel.n_joints} "
                                    f"h36m17 joints")
-            if not writer.has_part(seq.name):
-                writer.write_sequence(*_with_sources(seq, sources, heatmaps=heatmaps, size=int(heatmap_size),
-                                                     crop_size=int(crop_size), sigma=sigma, seed=int(seed)))
-            bar.update(task, advance=1,
-                       frame_views=bar.tasks[0].fields["frame_views"] + seq.n_frames * seq.n_views)
+            if writer.has_part(seq.name):
+                done(seq.n_frames * seq.n_views)
+            elif pool is None:
+                write_part(writer, seq, sources, render)
+                done(seq.n_frames * seq.n_views)
+            else:
+                key = (seq.name, seq.n_frames * seq.n_views)
+                for name, fv in pool.submit(write_part, writer, seq, sources, render, key=key):
+                    writer.adopt_part(name)
+                    done(fv)
+        if pool is not None:
+            for name, fv in pool.drain():
+                writer.adopt_part(name)
+                done(fv)
     if writer is None:
         raise DwbenchError("no sequences to prepare (check the input folder and the subject filter)")
     return writer.finish()
 
 
+def write_part(writer: StoreWriter, seq: SequenceData, sources: list[str], render: dict) -> None:
+    """Render the sources of ``seq`` and write its part (in this process or a worker)."""
+    writer.write_sequence(*_with_sources(seq, sources, **render))
+
+
+class _Workers:
+    """A bounded process pool: :meth:`submit` yields the keys of the jobs that finished meanwhile, so that at
+    most ``2 * n`` sequences wait in memory. ``n == 1`` is no pool at all (``None`` from the context)."""
+
+    def __init__(self, n: int):
+        self.n, self.pool, self.pending = n, None, {}
+
+    def __enter__(self):
+        if self.n <= 1:
+            return None
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        # spawn: a forked child of a process whose torch / OpenMP threads have run can deadlock
+        self.pool = cf.ProcessPoolExecutor(self.n, mp_context=mp.get_context("spawn"))
+        return self
+
+    def submit(self, fn, *args, key):
+        import concurrent.futures as cf
+
+        self.pending[self.pool.submit(fn, *args)] = key
+        while len(self.pending) >= 2 * self.n:
+            finished, _ = cf.wait(self.pending, return_when=cf.FIRST_COMPLETED)
+            yield from self._collect(finished)
+
+    def drain(self):
+        import concurrent.futures as cf
+
+        while self.pending:
+            finished, _ = cf.wait(self.pending, return_when=cf.FIRST_COMPLETED)
+            yield from self._collect(finished)
+
+    def _collect(self, finished):
+        for fut in sorted(finished, key=lambda f: self.pending[f]):
+            key = self.pending.pop(fut)
+            fut.result()  # a worker's error (a DwbenchError included) is raised here
+            yield key
+
+    def __exit__(self, *exc):
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+        return False
+
+
 def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: int, crop_size: int,
-                  sigma: float, seed: int) -> tuple[SequenceData, dict[str, SourceHeatmaps]]:
+                  sigma: float, truncate: float | None, seed: int) -> tuple[SequenceData, dict[str, SourceHeatmaps]]:
     gt2d = gt_keypoints(seq)
     centres, sides = crop_boxes(gt2d)
     affine = heatmap_affines(centres, sides, size)
@@ -222,30 +304,28 @@ def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: 
         name = parse_source(spec)[0]
         src = make_source(seq, spec, gt2d, seed)
         out.sources[name] = src
-        hms[name] = source_heatmaps(src, affine, mode=heatmaps, size=size, crop_size=crop_size, sigma=sigma)
+        hms[name] = source_heatmaps(src, affine, mode=heatmaps, size=size, crop_size=crop_size, sigma=sigma,
+                                    truncate=truncate)
     out.validate()
     return out, hms
 
 
 # -- the prepare commands ---------------------------------------------------------------------
+# Each takes its dataset's own options and passes ``**store`` (sources, heatmaps, heatmap_size, crop_size, sigma,
+# truncate, seed, jobs, quiet) to :func:`build_store`.
 
-def prepare_sample(out: str | os.PathLike, *, sources: list[str] = ("gt",), heatmaps: str = "params",
-                   heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None, seed: int = 0,
-                   max_frames: int | None = None, quiet: bool = False) -> Path:
+def prepare_sample(out: str | os.PathLike, *, max_frames: int | None = None, **store) -> Path:
     """``dwbench prepare sample``: the embedded S1/S9 sample (:mod:`dwbench.data.sample`) -> a store."""
     from .sample import sample_path, sample_sequences
 
     seqs = list(sample_sequences(max_frames=max_frames))
     config = {"command": "prepare sample", "max_frames": max_frames}
-    return build_store(seqs, out, dataset="sample", sources=list(sources), heatmaps=heatmaps,
-                       heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed, config=config,
-                       inputs=[sample_path()], quiet=quiet, total=len(seqs))
+    return build_store(seqs, out, dataset="sample", config=config, inputs=[sample_path()], total=len(seqs),
+                       **{"sources": ["gt"], **store})
 
 
 def prepare_motion(motion_dir: str | os.PathLike, out: str | os.PathLike, *, subjects: list[str] | None = None,
-                   rig: str = "h36m", max_frames: int | None = None, sources: list[str] = ("gt",),
-                   heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256,
-                   sigma: float | None = None, seed: int = 0, quiet: bool = False, skip_outside: bool = False) -> Path:
+                   rig: str = "h36m", max_frames: int | None = None, skip_outside: bool = False, **store) -> Path:
     """``dwbench prepare motion``: Human3.6M motion files (``S<k>.npz``) seen by a camera rig -> a store."""
     from .motion import motion_files, motion_sequences
 
@@ -257,7 +337,5 @@ def prepare_motion(motion_dir: str | os.PathLike, out: str | os.PathLike, *, sub
     config = {"command": "prepare motion", "subjects": [f.stem for f in files], "rig": rig,
               "max_frames": max_frames, "skip_outside": skip_outside}
     seqs = motion_sequences(motion_dir, subjects, rig=rig, max_frames=max_frames, skip_outside=skip_outside)
-    return build_store(seqs, out,
-                       dataset="motion", sources=list(sources), heatmaps=heatmaps, heatmap_size=heatmap_size,
-                       crop_size=crop_size, sigma=sigma, seed=seed, config=config, inputs=files, quiet=quiet,
-                       total=total)
+    return build_store(seqs, out, dataset="motion", config=config, inputs=files, total=total,
+                       **{"sources": ["gt"], **store})

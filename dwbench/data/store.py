@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import DwbenchError
 from ..geometry.camera import Camera
-from .heatmaps import render_heatmaps, to_float16
+from .heatmaps import DEFAULT_TRUNCATE, render_heatmaps, to_float16
 from .sequence import SequenceData
 
 SCHEMA = "dwbench-store"
@@ -241,6 +241,12 @@ class Sequence:
         """H = W of the source's heatmaps, px."""
         return int(self._source(source).attrs["heatmap_size"])
 
+    def heatmap_truncate(self, source: str) -> float | None:
+        """Half-width in sigmas of the window each rendered mode is cut to; None for whole Gaussians (stores
+        written before dwbench cut them, and heatmaps given as such)."""
+        t = self._source(source).attrs.get("heatmap_truncate")
+        return None if t is None else float(t)
+
     def heatmap_affine(self, source: str) -> np.ndarray:
         """(V, T, 2, 3) float32 image px -> heatmap px affine of each crop."""
         return self._read_small(source, "heatmap_affine")
@@ -278,7 +284,8 @@ class Sequence:
         mode = self.heatmap_mode(source)
         if mode == "params":
             params = self._read_small(source, "heatmap_params")[views, frames]
-            return to_float16(render_heatmaps(params, self.heatmap_size(source))).astype(np.float32)
+            return to_float16(render_heatmaps(params, self.heatmap_size(source),
+                                              self.heatmap_truncate(source))).astype(np.float32)
         if mode == "dense":
             ds = self._source(source)["heatmaps"]
             out = np.empty((len(views),) + ds.shape[2:], dtype=np.float32)
@@ -317,6 +324,7 @@ class SourceHeatmaps:
         params: (V, T, J, 2, 4) float32 ``[x, y, sigma, amp]`` heatmap px (modes ``params``/``dense``); in
             ``dense`` mode the writer renders them chunk by chunk, so a long sequence never sits in memory.
         dense: (V, T, J, H, W) heatmaps given as such (a detector's output); stored in ``dense`` mode as is.
+        truncate: half-width of each mode's window in sigmas when rendering ``params`` (None: untruncated).
     """
 
     mode: str
@@ -325,6 +333,7 @@ class SourceHeatmaps:
     affine: np.ndarray
     params: np.ndarray | None = None
     dense: np.ndarray | None = None
+    truncate: float | None = DEFAULT_TRUNCATE
 
 
 def _dense_compression() -> dict:
@@ -427,6 +436,12 @@ class StoreWriter:
             return True
         return False
 
+    def adopt_part(self, seq_name: str) -> None:
+        """Take into the store the part of ``seq_name`` that another process wrote with this writer's key."""
+        if not (self.parts_dir / _part_name(seq_name)).is_file():
+            raise DwbenchError(f"{seq_name}: its part was not written", self.parts_dir)
+        self._names.append(seq_name)
+
     def write_sequence(self, seq: SequenceData, heatmaps: dict[str, SourceHeatmaps] | None = None) -> None:
         """Write ``seq`` (ground truth, cameras, its 2D sources) and the heatmaps of its sources into a part."""
         seq.validate()
@@ -490,6 +505,8 @@ class StoreWriter:
                 raise DwbenchError(f"{seq.name}: source {name!r} heatmap params must be (V, T, J, 2, 4), "
                                    f"got {params.shape}")
             _create(g, "heatmap_params", params)
+            if hm.truncate is not None:
+                g.attrs["heatmap_truncate"] = float(hm.truncate)
         if mode != "dense":
             return
         shape = (V, T, J, hm.size, hm.size)
@@ -503,7 +520,7 @@ class StoreWriter:
                 if hm.dense is not None:
                     block = to_float16(np.asarray(hm.dense[v, t0:t1], dtype=np.float32))
                 elif hm.params is not None:
-                    block = to_float16(render_heatmaps(params[v, t0:t1], hm.size))
+                    block = to_float16(render_heatmaps(params[v, t0:t1], hm.size, hm.truncate))
                 else:
                     raise DwbenchError(f"{seq.name}: source {name!r}: dense mode needs heatmaps or params")
                 ds[v, t0:t1] = block

@@ -532,6 +532,27 @@ def case_prepare_tiny_heatmaps(tmp, ctx):
 
 
 @case
+def case_prepare_bad_truncate(tmp, ctx):
+    out = tmp / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--truncate", "wide", "--out", str(out)],
+                ("--truncate",), out=out)
+
+
+@case
+def case_prepare_negative_truncate(tmp, ctx):
+    out = tmp / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--truncate", "-2", "--out", str(out)],
+                ("truncation",), out=out)
+
+
+@case
+def case_prepare_negative_jobs(tmp, ctx):
+    out = tmp / "s.h5"
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--jobs", "-1", "--out", str(out)],
+                ("--jobs",), out=out)
+
+
+@case
 def case_run_out_read_only(tmp, ctx):
     ro = tmp / "ro"
     cleanup = _mount(ro, "ro,size=64k")

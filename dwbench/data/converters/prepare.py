@@ -48,25 +48,27 @@ def h36m_sequences(*, positions_3d=None, positions_2d=(), toolbox_pkl=None, tool
 
 
 def prepare_h36m(out: str | os.PathLike, *, split: str = "all", subjects: list[str] | None = None,
-                 sources: list[str] = ("gt",), heatmaps: str = "params", heatmap_size: int = 64,
-                 crop_size: int = 256, sigma: float | None = None, seed: int = 0, quiet: bool = False,
-                 **inputs) -> Path:
-    """``dwbench prepare h36m``: one Human3.6M release form (see :func:`h36m_sequences`) -> a store."""
+                 positions_3d=None, positions_2d=(), toolbox_pkl=None, toolbox_cameras=None, mmpose_npz=None,
+                 mmpose_cameras=None, expmap_dir=None, **store) -> Path:
+    """``dwbench prepare h36m``: one Human3.6M release form (see :func:`h36m_sequences`) -> a store.
+
+    ``**store``: :func:`dwbench.data.prepare.build_store`'s options (sources, heatmaps, ..., jobs, quiet)."""
     from ..prepare import build_store
 
-    seqs, files, form = h36m_sequences(subjects=subjects, **inputs)
+    seqs, files, form = h36m_sequences(subjects=subjects, positions_3d=positions_3d, positions_2d=positions_2d,
+                                       toolbox_pkl=toolbox_pkl, toolbox_cameras=toolbox_cameras,
+                                       mmpose_npz=mmpose_npz, mmpose_cameras=mmpose_cameras, expmap_dir=expmap_dir)
     seqs = _filter_split(seqs, split)
     config = {"command": "prepare h36m", "form": form, "split": split, "subjects": subjects}
-    return build_store(seqs, out, dataset="h36m", sources=list(sources), heatmaps=heatmaps,
-                       heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed, config=config,
-                       inputs=files, quiet=quiet, total=len(seqs))
+    return build_store(seqs, out, dataset="h36m", config=config, inputs=files, total=len(seqs),
+                       **{"sources": ["gt"], **store})
 
 
 def prepare_3dhp(root: str | os.PathLike, out: str | os.PathLike, *, views=(0, 2, 7, 8), test: bool = False,
-                 subjects: list[str] | None = None, sources: list[str] = ("gt",), heatmaps: str = "params",
-                 heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None, seed: int = 0,
-                 quiet: bool = False) -> Path:
-    """``dwbench prepare 3dhp``: MPI-INF-3DHP training sequences (or, with ``test``, the test set) -> a store."""
+                 subjects: list[str] | None = None, **store) -> Path:
+    """``dwbench prepare 3dhp``: MPI-INF-3DHP training sequences (or, with ``test``, the test set) -> a store.
+
+    ``**store``: :func:`dwbench.data.prepare.build_store`'s options (sources, heatmaps, ..., jobs, quiet)."""
     from ..prepare import build_store
     from .mpi_inf_3dhp import load_mpi_inf_3dhp
 
@@ -77,6 +79,5 @@ def prepare_3dhp(root: str | os.PathLike, out: str | os.PathLike, *, views=(0, 2
                            f"select subjects of one rate with --subjects (e.g. TS1,TS2,TS3,TS4)", root)
     files = sorted(Path(root).rglob("annot_data.mat" if test else "annot.mat"))
     config = {"command": "prepare 3dhp", "views": list(views), "test": test, "subjects": subjects}
-    return build_store(seqs, out, dataset="3dhp", sources=list(sources), heatmaps=heatmaps,
-                       heatmap_size=heatmap_size, crop_size=crop_size, sigma=sigma, seed=seed, config=config,
-                       inputs=files, quiet=quiet, total=len(seqs))
+    return build_store(seqs, out, dataset="3dhp", config=config, inputs=files, total=len(seqs),
+                       **{"sources": ["gt"], **store})
