@@ -74,6 +74,26 @@ def test_untrained_warper_returns_its_input(store):
             assert np.abs(m.predict(seq, SB, s) - ref[same_as]).max() < 1e-3, warp_input
 
 
+def test_slots_skip_only_the_warps_nobody_reads():
+    from dwbench.methods.densewarper.model import DenseWarperModel
+
+    torch.manual_seed(0)
+    model = DenseWarperModel(n_joints=3, heatmap_size=16, channels=4, blocks=1, offset_stride=2).eval()
+    for w in model.warpers:  # non-zero offsets, so that a skipped warp would show
+        for conv in w.offset_convs:
+            torch.nn.init.normal_(conv.weight, std=0.05)
+    h = torch.rand(2, 4, 3, 16, 16)
+    fused = torch.rand(2, 4, 4, 3, 16, 16)
+    with torch.no_grad():
+        full = model(h, fused)
+        one = model(h, fused, slots=[2])
+    assert torch.equal(one[:, :, 2], full[:, :, 2])
+    assert not torch.allclose(full[:, 0, 1], h[:, 0])
+    for n in (0, 1, 3):
+        for v in range(4):
+            assert torch.equal(one[:, v, n], h[:, v])  # left replicated, its Warper never ran
+
+
 def test_stream_equals_batch_sliding(store, trained):
     with open_store(store) as st:
         seq = st.sequence(st.sequence_names(split="test")[0])

@@ -60,6 +60,11 @@ def _fusion_of(model: DenseWarperModel) -> str:
     return "none" if model.ablation == "none" else model.fusion
 
 
+def _slots(groups: list[Group]) -> list[int]:
+    """The frame slots that the groups output (only their Warpers need to run)."""
+    return sorted({int(t) for g in groups for t in g.targets})
+
+
 def schedule_key(schedule) -> dict:
     """What a checkpoint must match: the schedule kind, interval and window it was trained for."""
     return {"schedule_kind": schedule.kind, "interval": int(schedule.interval),
@@ -163,7 +168,7 @@ class DenseWarper(Method):
             for i in range(0, len(groups), bs):
                 chunk = groups[i:i + bs]
                 inp = group_inputs(seq, source, chunk, _fusion_of(model), model.lam)
-                refined = model(inp.h, inp.fused)
+                refined = model(inp.h, inp.fused, slots=_slots(chunk))
                 out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, _bool(self.options["weighted"])))
         self._n_groups += len(groups)
         return np.concatenate(out)
@@ -179,7 +184,7 @@ class DenseWarper(Method):
             for g in groups:
                 t0 = time.perf_counter()
                 inp = group_inputs(seq, source, [g], _fusion_of(model), model.lam)
-                refined = model(inp.h, inp.fused)
+                refined = model(inp.h, inp.fused, slots=g.targets)
                 out.append(decode_targets(refined, [g], inp.affines, seq.cameras, _bool(self.options["weighted"])))
                 self._latency_ms.append((time.perf_counter() - t0) * 1000.0)
         self._n_groups += len(groups)

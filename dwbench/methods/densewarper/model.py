@@ -73,12 +73,14 @@ class DenseWarperModel(nn.Module):
             raise DwbenchError(f"mode_index: need 0 <= view, frame slot < {M} and view != slot, got {v}, {n}")
         return v * (M - 1) + (n if n < v else n - 1)
 
-    def forward(self, h: torch.Tensor, fused: torch.Tensor) -> torch.Tensor:
+    def forward(self, h: torch.Tensor, fused: torch.Tensor, slots=None) -> torch.Tensor:
         """Dense heatmaps of a batch of groups.
 
         Args:
             h: (B, V, J, H, W) captured heatmaps (view v's at its own capture slot v).
             fused: (B, V, V_frames, J, H, W) fused maps Ĥ_v^n (``fuse_paper`` / ``fuse_official``).
+            slots: the frame slots n that will be read (default all); the others are left as the replicated
+                ``h[:, v]`` without running their Warpers (the sliding window reads one slot: 3 of 12 warps).
 
         Returns:
             refined (B, V, V_frames, J, H, W): ``refined[b, v, v] = h[b, v]``; off the diagonal the
@@ -90,11 +92,12 @@ class DenseWarperModel(nn.Module):
         if V != self.n_views or J != self.n_joints or fused.shape != (B, V, V, J, H, W):
             raise DwbenchError(f"DenseWarperModel: h must be (B, {self.n_views}, {self.n_joints}, H, W) and fused "
                                f"(B, V, V, J, H, W), got {tuple(h.shape)} and {tuple(fused.shape)}")
+        wanted = set(range(V)) if slots is None else {int(n) for n in slots}
         rows = []
         for v in range(V):
             cols = []
             for n in range(V):
-                if n == v or self.ablation == "none":
+                if n == v or self.ablation == "none" or n not in wanted:
                     cols.append(h[:, v])
                 elif self.ablation == "fusion":
                     cols.append(fused[:, v, n])
