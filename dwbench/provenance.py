@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from . import __version__
+from .errors import DwbenchError
 
 
 @functools.lru_cache(maxsize=1)
@@ -38,12 +39,15 @@ def git_hash() -> str:
 def file_hash(path: str | os.PathLike, algo: str = "sha256", chunk: int = 1 << 20) -> str:
     """Hex digest of a file's bytes (``sha256:...``)."""
     h = hashlib.new(algo)
-    with open(path, "rb") as f:
-        while True:
-            block = f.read(chunk)
-            if not block:
-                break
-            h.update(block)
+    try:
+        with open(path, "rb") as f:
+            while True:
+                block = f.read(chunk)
+                if not block:
+                    break
+                h.update(block)
+    except OSError as e:
+        raise DwbenchError(f"cannot read the input file: {e.strerror}", path) from None
     return f"{algo}:{h.hexdigest()}"
 
 

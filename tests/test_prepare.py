@@ -311,6 +311,11 @@ def test_heatmap_file_source_is_decoded_and_kept(tmp_path):
         assert np.abs(kp - gt).max() < 0.06 * side and conf.min() > 0.9
         hm = seq.heatmaps("heatmaps:sb_heatmaps", views=[0], frames=[0])
         np.testing.assert_allclose(hm[0, 0], arrays[f"{seqs[0].name}/heatmaps"][0, 0], atol=1e-3)
+        from dwbench.provenance import file_hash
+        assert st.provenance["inputs"][str(tmp_path / "sb_heatmaps.npz")] == file_hash(tmp_path / "sb_heatmaps.npz")
+    with pytest.raises(DwbenchError, match="cannot read"):
+        build_store(seqs, tmp_path / "m.h5", dataset="sample", config={}, quiet=True,
+                    sources=[f"heatmaps:{tmp_path / 'missing.npz'}"])
     with pytest.raises(DwbenchError, match="no 'S"):
         np.savez(tmp_path / "empty.npz", x=np.zeros(1))
         build_store(seqs, tmp_path / "t.h5", dataset="sample", config={}, quiet=True,

@@ -202,7 +202,9 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
     options = {"dataset": dataset, "sources": names, "heatmaps": heatmaps, "heatmap_size": int(heatmap_size),
                "crop_size": int(crop_size), "sigma": sigma, "truncate": truncate, "seed": int(seed)}
     full_config = {**(config or {}), **options}
-    prov = provenance(full_config, seed, inputs)
+    # a heatmaps:PATH source is an input like the dataset's files: its hash goes into provenance and the part key
+    heatmap_files = [parse_source(s)[2]["path"] for s in sources if parse_source(s)[1] == "heatmaps"]
+    prov = provenance(full_config, seed, [*inputs, *heatmap_files])
     key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
                        "version": prov["version"]})
     render = {"heatmaps": heatmaps, "size": int(heatmap_size), "crop_size": int(crop_size), "sigma": sigma,
