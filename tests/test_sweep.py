@@ -164,3 +164,36 @@ def test_ray_executor_gives_identical_metrics(local_sweep, store, tmp_path):
     for h, m in ray_m.items():
         assert m["mpjpe_mm"] == local[h]["mpjpe_mm"] and m["p_mpjpe_mm"] == local[h]["p_mpjpe_mm"]
     assert json.loads((out / "sweep.json").read_text())["executor"] == "ray"
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ray_executor_on_an_existing_cluster_address(local_sweep, store, tmp_path):
+    # `--address`: a Ray head started outside the sweep (as on a lab's cluster), loopback only
+    pytest.importorskip("ray")
+    ray_cli = Path(sys.executable).with_name("ray")
+    if not ray_cli.exists():
+        pytest.skip("the ray command is not installed beside this Python")
+    port = _free_port()
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    start = subprocess.run([str(ray_cli), "start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1",
+                            "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
+                           env=env, capture_output=True, text=True, timeout=180)
+    try:
+        assert start.returncode == 0, start.stderr[-2000:]
+        _, out_local, _ = local_sweep
+        out = tmp_path / "cluster"
+        r = run_sweep(write_config(tmp_path, store), out, executor="ray", address=f"127.0.0.1:{port}",
+                      progress=False, echo=lambda s: None)
+        assert r["counts"] == {"done": 4}
+        local, ray_m = metrics_by_hash(out_local), metrics_by_hash(out)
+        for h, m in ray_m.items():
+            assert m["mpjpe_mm"] == local[h]["mpjpe_mm"]
+    finally:
+        subprocess.run([str(ray_cli), "stop", "--force"], env=env, capture_output=True, timeout=120)
