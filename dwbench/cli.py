@@ -180,6 +180,8 @@ def _prepare_options(f):
                      "of +-N sigma (3 = the official generator's), or 'none' for whole Gaussians.")(f)
     f = click.option("--sigma", type=float, default=None, help="Heatmap Gaussian sigma, heatmap px "
                      "[default: heatmap size / 32, i.e. 2 at 64]")(f)
+    f = click.option("--crop-from", type=click.Choice(["gt", "source"]), default="gt", show_default=True,
+                     help="Crop box around the GT joints (official) or around each source's own 2D joints.")(f)
     f = click.option("--crop", "crop_size", type=int, default=256, show_default=True,
                      help="Image crop side the heatmaps stand for, px.")(f)
     f = click.option("--heatmap-size", type=int, default=64, show_default=True, help="Heatmap H = W, px.")(f)

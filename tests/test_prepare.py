@@ -353,3 +353,27 @@ def test_truncation_is_recorded_and_changes_the_part_key(tmp_path):
         assert np.all((ha == hb) | (ha == 0)) and (ha == 0).sum() > (hb == 0).sum()
     with pytest.raises(DwbenchError, match="truncation"):
         build_store(seqs, tmp_path / "bad.h5", truncate=-1, **kw)
+
+
+def test_crops_from_each_sources_own_joints(tmp_path):
+    seqs = _seqs(2, T=20)
+    kw = dict(dataset="sample", sources=["gt", "synthetic:cpn-like"], heatmaps="params", heatmap_size=32,
+              quiet=True)
+    own = build_store(seqs, tmp_path / "own.h5", crop_from="source", **kw)
+    gtc = build_store(seqs, tmp_path / "gt.h5", **kw)
+    with open_store(own) as a, open_store(gtc) as b:
+        sa, sb = a.sequence(seqs[0].name), b.sequence(seqs[0].name)
+        src = "synthetic:cpn-like"
+        kp, _ = sa.keypoints(src)
+        A = sa.heatmap_affine(src)
+        # the noisy joints' own box: mapped into their heatmap they span exactly the padded square's middle
+        hm_kp = apply_affine(A, kp)
+        lo, hi = hm_kp.min(-2), hm_kp.max(-2)
+        assert np.allclose((lo + hi) / 2, 15.5, atol=1e-2)  # centred in the 32 px heatmap
+        assert np.allclose((hi - lo).max(-1), 32 / 1.25, rtol=1e-3)  # side = 1.25 x the joints' larger extent
+        # GT keeps the GT box in both; the noisy source's box differs from the GT one only in "source" mode
+        assert np.array_equal(sa.heatmap_affine("gt"), sb.heatmap_affine("gt"))
+        assert np.array_equal(sb.heatmap_affine(src), sb.heatmap_affine("gt"))
+        assert not np.allclose(sa.heatmap_affine(src), sa.heatmap_affine("gt"))
+    with pytest.raises(DwbenchError, match="crop-from"):
+        build_store(seqs, tmp_path / "bad.h5", crop_from="detector", **kw)

@@ -2,7 +2,8 @@
 
 Every ``dwbench prepare ...`` command ends in :func:`build_store`. Crops are square boxes around the *ground-truth*
 2D joints of each view and frame (padding 1.25), shared by every source of that view and frame, like the official
-DenseWarper code (crops from GT boxes); a detector's own heatmaps keep their own affine.
+DenseWarper code (crops from GT boxes), or with ``crop_from="source"`` around each source's own 2D joints; a
+detector's own heatmaps keep their own affine.
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ from .heatmaps import (DEFAULT_TRUNCATE, crop_boxes, default_sigma, gt_modes, he
                        render_heatmaps)
 from .sequence import SequenceData, Source2D
 from .store import HEATMAP_MODES, SCHEMA_VERSION, SourceHeatmaps, StoreWriter
+
+
+CROP_FROM = ("gt", "source")
 
 
 def gt_keypoints(seq: SequenceData) -> np.ndarray:
@@ -162,7 +166,7 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
                 heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None,
                 truncate: float | None = DEFAULT_TRUNCATE, seed: int = 0, config: dict | None = None,
                 inputs: Iterable[str | os.PathLike] = (), quiet: bool = False, total: int | None = None,
-                jobs: int | None = 1) -> Path:
+                jobs: int | None = 1, crop_from: str = "gt") -> Path:
     """Write the store ``out`` from ``sequences`` (crash-safe and resumable, see :class:`StoreWriter`).
 
     Args:
@@ -182,6 +186,8 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
         total: number of sequences, for the progress bar's ETA (optional).
         jobs: worker processes that render and write sequence parts side by side (0 = one per CPU). Each part
             depends on its sequence only, so the store is identical for every ``jobs``.
+        crop_from: ``gt`` (every source's heatmaps in the crop around the GT joints, like the official code) or
+            ``source`` (each source in the crop around its own 2D joints, as a detector pipeline would crop).
 
     Returns:
         the store path.
@@ -197,10 +203,14 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
         raise DwbenchError(f"heatmap size must be >= 4 px and crop size >= 1 px, got {heatmap_size}, {crop_size}")
     sigma = default_sigma(heatmap_size) if sigma is None else float(sigma)
     truncate = None if truncate is None else float(truncate)
+    if crop_from not in CROP_FROM:
+        raise DwbenchError(f"--crop-from must be one of {', '.join(CROP_FROM)}, got {crop_from!r}")
     render_heatmaps(np.ones((1, 2, 4), np.float32), 4, truncate)  # a bad truncation fails here, in one line
     workers = n_jobs(jobs)
     options = {"dataset": dataset, "sources": names, "heatmaps": heatmaps, "heatmap_size": int(heatmap_size),
                "crop_size": int(crop_size), "sigma": sigma, "truncate": truncate, "seed": int(seed)}
+    if crop_from != "gt":  # only when set, so that stores written before the option keep their part key
+        options["crop_from"] = crop_from
     full_config = {**(config or {}), **options}
     # a heatmaps:PATH source is an input like the dataset's files: its hash goes into provenance and the part key
     heatmap_files = [parse_source(s)[2]["path"] for s in sources if parse_source(s)[1] == "heatmaps"]
@@ -208,7 +218,7 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
     key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
                        "version": prov["version"]})
     render = {"heatmaps": heatmaps, "size": int(heatmap_size), "crop_size": int(crop_size), "sigma": sigma,
-              "truncate": truncate, "seed": int(seed)}
+              "truncate": truncate, "seed": int(seed), "crop_from": crop_from}
     skel = specs.skeleton("h36m17")
     writer = None
     with _progress(quiet) as bar, _Workers(workers) as pool:
@@ -295,10 +305,10 @@ class _Workers:
 
 
 def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: int, crop_size: int,
-                  sigma: float, truncate: float | None, seed: int) -> tuple[SequenceData, dict[str, SourceHeatmaps]]:
+                  sigma: float, truncate: float | None, seed: int,
+                  crop_from: str = "gt") -> tuple[SequenceData, dict[str, SourceHeatmaps]]:
     gt2d = gt_keypoints(seq)
-    centres, sides = crop_boxes(gt2d)
-    affine = heatmap_affines(centres, sides, size)
+    affine = heatmap_affines(*crop_boxes(gt2d), size)
     out = SequenceData(subject=seq.subject, action=seq.action, subaction=seq.subaction, gt3d=seq.gt3d,
                        cameras=seq.cameras, fps=seq.fps, split=seq.split)
     hms: dict[str, SourceHeatmaps] = {}
@@ -306,7 +316,8 @@ def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: 
         name = parse_source(spec)[0]
         src = make_source(seq, spec, gt2d, seed)
         out.sources[name] = src
-        hms[name] = source_heatmaps(src, affine, mode=heatmaps, size=size, crop_size=crop_size, sigma=sigma,
+        own = affine if crop_from == "gt" else heatmap_affines(*crop_boxes(src.keypoints), size)
+        hms[name] = source_heatmaps(src, own, mode=heatmaps, size=size, crop_size=crop_size, sigma=sigma,
                                     truncate=truncate)
     out.validate()
     return out, hms
