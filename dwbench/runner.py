@@ -219,7 +219,8 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
         "method": m.name, "label": m.label or m.name, "input": input, "input_type": m.input_type(input),
         "interval": interval, "interval_ms": interval * 1000.0 / store.fps, "window": window, "source": source,
         "dataset": store.dataset, "split": split, "store": str(store.path), "eval_stride": eval_stride,
-        "ablation": options.get("ablation"), "n_frames": int(all_actions.size), "n_sequences": len(names)}
+        # the method's own default counts: a densewarper run without --option ablation=... is the full model
+        "ablation": m.options.get("ablation", options.get("ablation")), "n_frames": int(all_actions.size), "n_sequences": len(names)}
     for k in METRIC_KEYS:
         values = np.concatenate(per_frame[k])
         ok = np.isfinite(values)  # mpjve has no value at each sequence's first output

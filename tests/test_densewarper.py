@@ -113,7 +113,7 @@ def test_stream_equals_batch_sliding(store, trained):
 def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):
     m = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "r", eval_stride=2,
             options={"checkpoint": str(trained)})
-    assert m["model"]["params"] > 0 and m["model"]["flops_per_group"] > 0 and m["ablation"] is None
+    assert m["model"]["params"] > 0 and m["model"]["flops_per_group"] > 0 and m["ablation"] == "full"
     saved = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert saved["mpjpe_mm"]["avg"] == pytest.approx(m["mpjpe_mm"]["avg"])
     f = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "f", eval_stride=2,
