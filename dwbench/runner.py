@@ -140,6 +140,19 @@ def run(store_path: str | os.PathLike, method: str | Method, *, input: str = "fu
     return result
 
 
+def _checkpoint_files(options: dict) -> list[Path]:
+    """The trained model files a run reads (options ``checkpoint``, ``mcc_checkpoint``, ...: a training folder or
+    its ``model.pt``), hashed into the run's provenance."""
+    files = []
+    for key, value in sorted(options.items()):
+        if key.endswith("checkpoint") and value:
+            p = Path(str(value))
+            p = p / "model.pt" if p.is_dir() else p
+            if p.is_file():
+                files.append(p)
+    return files
+
+
 def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval, window, source, split, eval_stride,
               seed, output, jitter_ms, drop, options, progress) -> dict[str, Any]:
     schedules: dict[int, Schedule] = {}
@@ -149,7 +162,8 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
     config = {"method": m.name, "options": {k: str(v) for k, v in options.items()}, "input": input,
               "interval": interval, "window": window, "source": source, "split": split, "eval_stride": eval_stride,
               "seed": seed, "output": output, "jitter_ms": jitter_ms, "drop": drop}
-    prov = provenance(config=config, seed=seed, inputs=[store.path])
+    trained = _checkpoint_files(options)
+    prov = provenance(config=config, seed=seed, inputs=[store.path, *trained])
     bar = _progress(progress)
     # Built in memory and written by Python: libhdf5 can crash the process when the disk fills mid-write.
     with h5py.File(tmp / "predictions.h5", "w", driver="core", backing_store=False) as f:
@@ -220,7 +234,10 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
         "interval": interval, "interval_ms": interval * 1000.0 / store.fps, "window": window, "source": source,
         "dataset": store.dataset, "split": split, "store": str(store.path), "eval_stride": eval_stride,
         # the method's own default counts: a densewarper run without --option ablation=... is the full model
-        "ablation": m.options.get("ablation", options.get("ablation")), "n_frames": int(all_actions.size), "n_sequences": len(names)}
+        "ablation": m.options.get("ablation", options.get("ablation")), "n_frames": int(all_actions.size),
+        "n_sequences": len(names)}
+    if trained:  # where the training curve lives (dwbench report --plots draws it)
+        result["train_dir"] = str(trained[0].parent.resolve())
     for k in METRIC_KEYS:
         values = np.concatenate(per_frame[k])
         ok = np.isfinite(values)  # mpjve has no value at each sequence's first output

@@ -116,6 +116,10 @@ def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):
     assert m["model"]["params"] > 0 and m["model"]["flops_per_group"] > 0 and m["ablation"] == "full"
     saved = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert saved["mpjpe_mm"]["avg"] == pytest.approx(m["mpjpe_mm"]["avg"])
+    # the checkpoint is an input of the run: hashed into its provenance, its training folder recorded
+    from dwbench.provenance import file_hash
+    assert saved["provenance"]["inputs"][str(trained)] == file_hash(trained)
+    assert saved["train_dir"] == str(trained.parent.resolve())
     f = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "f", eval_stride=2,
             options={"ablation": "fusion"})
     assert f["ablation"] == "fusion" and f["model"]["params"] == 0
