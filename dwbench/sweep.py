@@ -225,6 +225,8 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
                     t = {**_train_section(train_opts, method), **cell_train}
                     task = {"source": run["source"], "input": run["input"], "interval": run["interval"],
                             **{k: v for k, v in t.items() if k not in TRAIN_FIELDS}}
+                    if run["window"] is not None:  # a non-uniform cell needs a model of its own window
+                        task.update(window=run["window"], seed=run["seed"])
                     tconf = {"method": method, "store": sid, "train": {k: t[k] for k in sorted(t) if k in TRAIN_FIELDS},
                              "options": task}
                     train_hash = config_hash({**tconf, **stamp})

@@ -80,6 +80,17 @@ def test_plan_drops_impossible_cells_and_hashes_stably(store, tmp_path):
     assert any("no-such-method" in n for n in plan_sweep(unknown, tmp_path / "o").notes)
 
 
+def test_each_window_gets_a_model_trained_for_it(store, tmp_path):
+    # a learned method on non-uniform input trains one model per window (and the uniform cell another)
+    grid = [{"method": "densewarper", "input": "sparse", "window": [6, 10]},
+            {"method": "densewarper", "input": "sparse", "interval": 1}]
+    plan = plan_sweep(load_config(write_config(tmp_path, store, grid)), tmp_path / "o")
+    trains = {c.config["window"]: c.config["train"]["options"] for c in plan.cells}
+    assert set(trains) == {6, 10, None}
+    assert trains[6]["window"] == 6 and trains[10]["window"] == 10 and "window" not in trains[None]
+    assert len({c.needs for c in plan.cells}) == 3
+
+
 def test_local_sweep_matches_direct_runs(local_sweep, store, tmp_path):
     from dwbench.runner import run
 
