@@ -28,11 +28,13 @@ tables:
     metrics: [mpjpe, p-mpjpe]
     grid:
       - {method: [triangulate, adafuse, densewarper], input: [full, sparse], interval: 1, source: all}
+      - {method: triangulate, weighted: false, input: [full, sparse], interval: 1, source: all}   # "Algebraic"
       - {method: [interp-linear, interp-slerp, interp-mcc, adafuse], input: sync, interval: 1, source: all}
   - name: interval
     metrics: [mpjpe]
     grid:
       - {method: [triangulate, adafuse, densewarper], input: sparse, interval: [1, 6, 12], source: main}
+      - {method: triangulate, weighted: false, input: sparse, interval: [1, 6, 12], source: main}
       - {method: [interp-slerp, interp-mcc], input: sync, interval: [1, 6, 12], source: main}
   - name: nonuniform
     metrics: [mpjpe]
@@ -47,4 +49,7 @@ tables:
     metrics: [mpjpe]
     grid:
       - {method: [triangulate, adafuse, densewarper], input: [full, sparse], interval: 1, source: main}
+      - {method: triangulate, weighted: false, input: [full, sparse], interval: 1, source: main}
+      # the sliding window run capture by capture: the per-capture latency column
+      - {method: densewarper, stream: true, input: sparse, interval: 1, source: main}
       - {method: [interp-slerp, interp-mcc, adafuse], input: sync, interval: 1, source: main}

@@ -36,6 +36,26 @@ def git_hash() -> str:
         return "unknown"
 
 
+# data_specs files that only steer which cells a sweep runs or how a report looks: not part of what a cell computes
+_NOT_CODE = {"reproduce.yaml", "paper_results.yaml"}
+
+
+@functools.lru_cache(maxsize=1)
+def code_hash() -> str:
+    """Hash of what computes results: every ``.py`` file of the dwbench package and its resources (data specs,
+    the embedded sample), by relative path and content. Unlike :func:`git_hash` it does not change when only the
+    README, the tests or the changelog do, so a sweep keeps its finished cells across such commits."""
+    pkg = Path(__file__).resolve().parent
+    files = sorted(p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts)
+    # resources/data_specs is a link to the repository's data_specs/: walk through it
+    for folder, _, names in sorted(os.walk(pkg / "resources", followlinks=True)):
+        files += sorted(Path(folder) / n for n in names if n not in _NOT_CODE)
+    h = hashlib.sha256()
+    for p in files:
+        h.update(str(p.relative_to(pkg)).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
 def file_hash(path: str | os.PathLike, algo: str = "sha256", chunk: int = 1 << 20) -> str:
     """Hex digest of a file's bytes (``sha256:...``)."""
     h = hashlib.new(algo)

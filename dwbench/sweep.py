@@ -43,7 +43,7 @@ from typing import Any, Callable, Iterable
 
 from . import __version__
 from .errors import DwbenchError
-from .provenance import config_hash, git_hash
+from .provenance import code_hash, config_hash, git_hash
 
 # `dwbench run` options of a cell and their defaults (runner.run's); every cell records all of them so that its
 # hash does not depend on whether the YAML spelled a default out.
@@ -193,7 +193,8 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
 
     registry = set(available())
     out = Path(out).resolve()
-    stamp = {"dwbench": __version__, "git": git_hash()}
+    # the code version of a cell: the source it runs, not the commit (a README-only commit keeps every cell)
+    stamp = {"dwbench": __version__, "code": code_hash()}
     grids = config["grid"] if isinstance(config["grid"], list) else [config["grid"]]
     fixed_run = dict(config.get("run") or {})
     train_opts = dict(config.get("train") or {})

@@ -108,6 +108,7 @@ def test_stream_equals_batch_sliding(store, trained):
     np.testing.assert_allclose(batch[:3], block[:3], atol=1e-4)
     assert np.abs(batch[4:] - block[4:]).max() > 0
     assert d["latency_ms"] > 0 and d["latency_p95_ms"] >= d["latency_ms"] and d["poses_per_second"] > 0
+    assert m.label == "DenseWarper (streaming)"  # its own row beside the batch one in the efficiency table
 
 
 def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):

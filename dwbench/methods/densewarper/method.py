@@ -109,6 +109,8 @@ class DenseWarper(Method):
         super().__init__(**options)
         self.stream = _bool(self.options["stream"])
         self.grouping = "sliding" if self.stream else self.options["grouping"]
+        if self.stream:  # its own row in the tables: same poses as sliding batches, and a latency
+            self.label = "DenseWarper (streaming)"
         self._model: DenseWarperModel | None = None
         self._config: dict | None = None
         self._latency_ms: list[float] = []
