@@ -14,8 +14,10 @@ train:
 quick:
   run: {eval_stride: 4}
   # ...or a larger stride, so that at most about this many test frames are scored per cell (a store of all of
-  # S9's motion holds ~60,000 test frames: stride 120 there; DenseWarper costs ~0.27 s a block group on 2 cores)
-  eval_frames: 500
+  # S9's motion holds ~60,000 test frames: stride 200 there; DenseWarper costs ~0.27 s a block group on 2 cores)
+  eval_frames: 300
+  # its trainings are a few steps each: one CPU apiece, so that they run side by side
+  train_cpus: 1
   train:
     max_steps: 4
     epochs: 1

@@ -104,6 +104,8 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
         q = spec.get("quick") or {}
         config["run"].update(q.get("run") or {})
         config["train"] = _merge(config["train"], q.get("train") or {})
+        if q.get("train_cpus"):
+            config["train_cpus"] = int(q["train_cpus"])
         if q.get("eval_frames"):  # a big store gets a larger stride, so that --quick stays minutes
             config["run"]["eval_stride"] = max(int(config["run"].get("eval_stride", 1)),
                                                math.ceil(test_frames / int(q["eval_frames"])))

@@ -39,7 +39,8 @@ def test_quick_stride_grows_with_the_store(tmp_path):
         frames = sum(s.sequence(n).n_frames for n in s.sequence_names(split="test"))
     assert big["run"]["eval_stride"] == -(-frames // 10) > small["run"]["eval_stride"]
     full, _ = reproduce_config(store, quick=False, spec=tight)
-    assert "eval_stride" not in full["run"]
+    assert "eval_stride" not in full["run"] and "train_cpus" not in full
+    assert big["train_cpus"] == spec["quick"]["train_cpus"]
 
 
 def test_reproduce_quick_lists_every_table(tmp_path):
