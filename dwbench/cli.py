@@ -401,8 +401,8 @@ def sweep_cmd(config, out, executor, address, max_parallel, retry_failed, quiet)
 Example:
   dwbench reproduce --store runs/sample.h5 --quick --out runs/reproduce_quick
 \b
-Cost: --quick on the embedded sample with the analytic methods ran 11 cells in about 100 s on 2 busy cores
-(about 9 s a cell, 3 s of it starting Python and torch); the trainings it adds are capped at 4 steps. The full
+Cost: --quick on the store of all of ../shared/data/h36m_motion (S9 test, ~60,000 frames) ran 19 trainings of
+4 steps and 44 cells in 9.5 minutes on 2 cores (it scores about 300 test frames a cell). The full
 setting trains every learned method with its default epochs for each source and interval it is run at (about
 10 trainings per source plus about 40 cells on the sample store): expect hours on 2 cores, dominated by training.
 Estimate it for your store as the sum of `seconds` in OUT/sweep.json of a --quick run, with each training's
@@ -410,7 +410,7 @@ seconds scaled by (default steps / 4).""")
 @click.option("--store", "store", required=True, type=click.Path(exists=True, dir_okay=False), help="The store.")
 @click.option("--out", type=click.Path(file_okay=False), default="reproduce", show_default=True,
               help="Sweep folder.")
-@click.option("--quick", is_flag=True, help="A few training steps and --eval-stride 4 (minutes, not hours).")
+@click.option("--quick", is_flag=True, help="4 training steps, about 300 scored test frames a cell (minutes, not hours).")
 @click.option("--methods", default=None, help="Comma-separated methods to keep [default: every registered one].")
 @_sweep_options
 def reproduce_cmd(store, out, quick, methods, executor, address, max_parallel, retry_failed, quiet):
