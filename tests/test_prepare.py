@@ -234,6 +234,9 @@ def test_sigkill_then_rerun(tmp_path):
     import subprocess
     import sys
 
+    from dwbench.provenance import git_hash
+
+    tree_before = git_hash()
     out = tmp_path / "s.h5"
     r = subprocess.run([sys.executable, "-c", _KILLED_RUN, str(out), "2"], capture_output=True)
     assert r.returncode == -9
@@ -251,7 +254,9 @@ def test_sigkill_then_rerun(tmp_path):
     import json
     with h5py.File(out, "r+") as f, h5py.File(ref) as g:
         pf, pg = json.loads(f.attrs["provenance"]), json.loads(g.attrs["provenance"])
-        assert {k for k in pf if pf[k] != pg[k]} <= {"command"}
+        # the git hash too, but only if someone edited or committed the source tree while this test ran
+        same_tree = git_hash() == tree_before
+        assert {k for k in pf if pf[k] != pg[k]} <= ({"command"} if same_tree else {"command", "git"})
         f.attrs["provenance"] = g.attrs["provenance"]
     _same(out, ref)
 
