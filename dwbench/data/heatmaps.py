@@ -106,7 +106,8 @@ def _axis_gaussians(centre: np.ndarray, sigma: np.ndarray, size: int, truncate: 
     return g
 
 
-def _check_truncate(truncate: float | None) -> float | None:
+def check_truncate(truncate: float | None) -> float | None:
+    """``truncate`` as a float (None stays None); a non-positive or non-finite value is a DwbenchError."""
     if truncate is None:
         return None
     t = float(truncate)
@@ -131,7 +132,7 @@ def render_heatmaps(params: np.ndarray, size: int, truncate: float | None = DEFA
     p = np.asarray(params, dtype=np.float32)
     if p.ndim < 3 or p.shape[-2:] != (2, 4):
         raise DwbenchError(f"render_heatmaps: params must be (*, J, 2, 4), got {p.shape}")
-    truncate = _check_truncate(truncate)
+    truncate = check_truncate(truncate)
     sig = np.maximum(p[..., 2], np.float32(1e-3))
     gx = _axis_gaussians(p[..., 0], sig, size, truncate)          # (*, J, 2, W)
     gy = _axis_gaussians(p[..., 1], sig, size, truncate)          # (*, J, 2, H)
@@ -168,7 +169,7 @@ def render_heatmaps_reference(params: np.ndarray, size: int,
                               truncate: float | None = DEFAULT_TRUNCATE) -> np.ndarray:
     """Straightforward full-grid version of :func:`render_heatmaps` (float64 maths, float32 out), for tests and
     the benchmark. params (*, J, 2, 4) heatmap px -> (*, J, size, size)."""
-    truncate = _check_truncate(truncate)
+    truncate = check_truncate(truncate)
     p = np.asarray(params, dtype=np.float64)
     v, u = np.meshgrid(np.arange(size, dtype=np.float64), np.arange(size, dtype=np.float64), indexing="ij")
     out = np.zeros(p.shape[:-2] + (size, size))

@@ -9,7 +9,6 @@ detector's own heatmaps keep their own affine.
 from __future__ import annotations
 
 import functools
-
 import os
 from pathlib import Path
 from typing import Iterable
@@ -20,8 +19,8 @@ from ..errors import DwbenchError
 from ..geometry.camera import project
 from ..provenance import config_hash, provenance
 from . import specs
-from .heatmaps import (DEFAULT_TRUNCATE, crop_boxes, default_sigma, gt_modes, heatmap_affines, heatmap_params,
-                       render_heatmaps)
+from .heatmaps import (DEFAULT_TRUNCATE, check_truncate, crop_boxes, default_sigma, gt_modes, heatmap_affines,
+                       heatmap_params)
 from .sequence import SequenceData, Source2D
 from .store import HEATMAP_MODES, SCHEMA_VERSION, SourceHeatmaps, StoreWriter
 
@@ -196,16 +195,16 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
         raise DwbenchError(f"unknown heatmap mode {heatmaps!r} (known: {', '.join(HEATMAP_MODES)})")
     if not sources:
         raise DwbenchError("no 2D source requested (use --source gt)")
-    names = [parse_source(s)[0] for s in sources]
+    parsed = [parse_source(s) for s in sources]
+    names = [name for name, _, _ in parsed]
     if len(set(names)) != len(names):
         raise DwbenchError(f"2D source listed twice: {', '.join(names)}")
     if int(heatmap_size) < 4 or int(crop_size) < 1:
         raise DwbenchError(f"heatmap size must be >= 4 px and crop size >= 1 px, got {heatmap_size}, {crop_size}")
     sigma = default_sigma(heatmap_size) if sigma is None else float(sigma)
-    truncate = None if truncate is None else float(truncate)
+    truncate = check_truncate(truncate)
     if crop_from not in CROP_FROM:
         raise DwbenchError(f"--crop-from must be one of {', '.join(CROP_FROM)}, got {crop_from!r}")
-    render_heatmaps(np.ones((1, 2, 4), np.float32), 4, truncate)  # a bad truncation fails here, in one line
     workers = n_jobs(jobs)
     options = {"dataset": dataset, "sources": names, "heatmaps": heatmaps, "heatmap_size": int(heatmap_size),
                "crop_size": int(crop_size), "sigma": sigma, "truncate": truncate, "seed": int(seed)}
@@ -213,7 +212,7 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
         options["crop_from"] = crop_from
     full_config = {**(config or {}), **options}
     # a heatmaps:PATH source is an input like the dataset's files: its hash goes into provenance and the part key
-    heatmap_files = [parse_source(s)[2]["path"] for s in sources if parse_source(s)[1] == "heatmaps"]
+    heatmap_files = [opts["path"] for _, kind, opts in parsed if kind == "heatmaps"]
     prov = provenance(full_config, seed, [*inputs, *heatmap_files])
     key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
                        "version": prov["version"]})
@@ -238,18 +237,14 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
                                    f"h36m17 joints")
             if writer.has_part(seq.name):
                 done(seq.n_frames * seq.n_views)
-            elif pool is None:
-                write_part(writer, seq, sources, render)
-                done(seq.n_frames * seq.n_views)
-            else:
-                key = (seq.name, seq.n_frames * seq.n_views)
-                for name, fv in pool.submit(write_part, writer, seq, sources, render, key=key):
-                    writer.adopt_part(name)
-                    done(fv)
-        if pool is not None:
-            for name, fv in pool.drain():
+                continue
+            for name, fv in pool.submit(write_part, writer, seq, sources, render,
+                                        key=(seq.name, seq.n_frames * seq.n_views)):
                 writer.adopt_part(name)
                 done(fv)
+        for name, fv in pool.drain():
+            writer.adopt_part(name)
+            done(fv)
     if writer is None:
         raise DwbenchError("no sequences to prepare (check the input folder and the subject filter)")
     return writer.finish()
@@ -261,42 +256,44 @@ def write_part(writer: StoreWriter, seq: SequenceData, sources: list[str], rende
 
 
 class _Workers:
-    """A bounded process pool: :meth:`submit` yields the keys of the jobs that finished meanwhile, so that at
-    most ``2 * n`` sequences wait in memory. ``n == 1`` is no pool at all (``None`` from the context)."""
+    """Runs sequence parts in ``n`` worker processes, at most ``2 * n`` sequences waiting in memory; ``n == 1``
+    runs each part at once in this process. :meth:`submit` and :meth:`drain` return the keys of the parts that
+    finished (in key order)."""
 
     def __init__(self, n: int):
         self.n, self.pool, self.pending = n, None, {}
 
-    def __enter__(self):
-        if self.n <= 1:
-            return None
-        import concurrent.futures as cf
-        import multiprocessing as mp
+    def __enter__(self) -> "_Workers":
+        if self.n > 1:
+            import concurrent.futures as cf
+            import multiprocessing as mp
 
-        # spawn: a forked child of a process whose torch / OpenMP threads have run can deadlock
-        self.pool = cf.ProcessPoolExecutor(self.n, mp_context=mp.get_context("spawn"))
+            # spawn: a forked child of a process whose torch / OpenMP threads have run can deadlock
+            self.pool = cf.ProcessPoolExecutor(self.n, mp_context=mp.get_context("spawn"))
         return self
 
-    def submit(self, fn, *args, key):
-        import concurrent.futures as cf
-
+    def submit(self, fn, *args, key) -> list:
+        if self.pool is None:
+            fn(*args)
+            return [key]
         self.pending[self.pool.submit(fn, *args)] = key
-        while len(self.pending) >= 2 * self.n:
-            finished, _ = cf.wait(self.pending, return_when=cf.FIRST_COMPLETED)
-            yield from self._collect(finished)
+        return self._collect(limit=2 * self.n)
 
-    def drain(self):
+    def drain(self) -> list:
+        return self._collect(limit=1)
+
+    def _collect(self, limit: int) -> list:
+        """Wait until fewer than ``limit`` parts are pending; the keys of those that finished."""
         import concurrent.futures as cf
 
-        while self.pending:
+        keys = []
+        while len(self.pending) >= limit:
             finished, _ = cf.wait(self.pending, return_when=cf.FIRST_COMPLETED)
-            yield from self._collect(finished)
-
-    def _collect(self, finished):
-        for fut in sorted(finished, key=lambda f: self.pending[f]):
-            key = self.pending.pop(fut)
-            fut.result()  # a worker's error (a DwbenchError included) is raised here
-            yield key
+            for fut in sorted(finished, key=lambda f: self.pending[f]):
+                key = self.pending.pop(fut)
+                fut.result()  # a worker's error (a DwbenchError included) is raised here
+                keys.append(key)
+        return keys
 
     def __exit__(self, *exc):
         if self.pool is not None:
