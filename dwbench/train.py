@@ -103,10 +103,6 @@ def _atomic_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _write_log(out: Path, log: list[dict]) -> None:
-    _write_lines(out / LOG, log)
-
-
 def _write_lines(path: Path, rows: list[dict]) -> None:
     """JSON lines, atomically."""
     tmp = path.with_name(path.name + ".tmp")
@@ -194,12 +190,23 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         step, log = ck["step"], ck["log"]
         timing, elapsed = ck.get("timing", []), ck.get("elapsed_s", 0.0)
 
+    def write_logs():
+        _write_lines(out / LOG, log)
+        _write_lines(out / TIMING, timing)
+
     def save_checkpoint():
         _atomic_save({"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(),
                       "state_dict": model.state_dict(), "optimizer": optim.state_dict(),
                       "step": step, "log": log, "timing": timing, "elapsed_s": elapsed}, ck_path)
-        _write_log(out, log)
-        _write_lines(out / TIMING, timing)
+        write_logs()
+
+    def validate() -> dict:
+        """The task's validation metrics, and the training seconds they were reached in."""
+        model.eval()
+        with torch.no_grad():
+            metrics = task.validate(model)
+        timing.append({"step": step, "elapsed_s": round(elapsed, 3)})
+        return metrics
 
     prev_det = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -218,10 +225,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         with progress:
             bar = progress.add_task(task.method, total=total, completed=step, loss="-")
             if cfg.val_every and step == 0 and not log:
-                model.eval()
-                with torch.no_grad():
-                    log.append({"step": 0, **task.validate(model)})
-                timing.append({"step": 0, "elapsed_s": 0.0})
+                log.append({"step": 0, **validate()})
             t_last = time.time()
             while step < total:
                 epoch, within = divmod(step, steps_per_epoch)
@@ -245,10 +249,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
                 now = time.time()
                 elapsed, t_last = elapsed + now - t_last, now  # validation time is not training time
                 if end_of_epoch or (cfg.val_every and step % cfg.val_every == 0):
-                    model.eval()
-                    with torch.no_grad():
-                        row.update(task.validate(model))
-                    timing.append({"step": step, "elapsed_s": round(elapsed, 3)})
+                    row.update(validate())
                     t_last = time.time()
                 log.append(row)
                 progress.update(bar, advance=1, loss=f"{row['loss']:.4g}")
@@ -268,8 +269,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
                                        inputs=inputs),
               "train_seconds_this_session": time.time() - t_start, "train_seconds": elapsed, "timing": timing}
     _atomic_save(record, out / FINAL)
-    _write_log(out, log)
-    _write_lines(out / TIMING, timing)
+    write_logs()
     (out / "train_summary.json").write_text(json.dumps(
         {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(), "steps": step,
          "final": log[-1] if log else None, "provenance": record["provenance"]}, indent=2, default=str))
