@@ -20,16 +20,12 @@ import numpy as np
 from dwbench.data.heatmaps import DEFAULT_TRUNCATE, render_heatmaps, render_heatmaps_reference, to_float16
 from dwbench.data.prepare import build_store, n_jobs
 from dwbench.data.sample import sample_sequences
+from _timing import best_ms
 
 
 def _best_rate(fn, n_items: int, repeat: int) -> float:
     """Items per second of the fastest of ``repeat`` calls (the least disturbed by other load)."""
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return n_items / best
+    return n_items / (best_ms(fn, repeat) / 1000.0)
 
 
 def main() -> None:
