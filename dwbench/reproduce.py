@@ -76,7 +76,8 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
     with open_store(store) as s:
         sources = s.sources()
         split = (spec.get("run") or {}).get("split", "test")
-        test_frames = sum(s.sequence(n).n_frames for n in s.sequence_names(split=split))
+        # only --quick sizes its stride by the split (reading every sequence's length)
+        test_frames = sum(s.sequence(n).n_frames for n in s.sequence_names(split=split)) if quick else 0
     main = main_source(sources)
     registry = set(available())
     allowed = registry if methods is None else set(methods)
