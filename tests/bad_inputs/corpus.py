@@ -82,6 +82,10 @@ def _run(store: Path, out: Path, *extra: str) -> list[str]:
             "--out", str(out), *extra]
 
 
+def _prepare_sample(out: Path, *extra: str, frames: int = 20) -> list[str]:
+    return ["prepare", "sample", "--quiet", "--max-frames", str(frames), *extra, "--out", str(out)]
+
+
 def _poses32(T: int = 20, scale: float = 1e-3, seed: int = 0) -> np.ndarray:
     """(T, 32, 3) poses in metres (VideoPose3D units) around a pelvis 0.9 m up."""
     rng = np.random.default_rng(seed)
@@ -495,8 +499,7 @@ def case_motion_nan_root(tmp, ctx):
 @case
 def case_prepare_out_missing_folder(tmp, ctx):
     out = tmp / "no" / "such" / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--out", str(out)], ("no/such", "does not exist"),
-                out=out)
+    return Case(_prepare_sample(out), ("no/such", "does not exist"), out=out)
 
 
 @case
@@ -504,8 +507,7 @@ def case_prepare_out_read_only(tmp, ctx):
     ro = tmp / "ro"
     cleanup = _mount(ro, "ro,size=64k")
     out = ro / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--out", str(out)], ("/ro", "read-only"),
-                out=out, cleanup=cleanup)
+    return Case(_prepare_sample(out), ("/ro", "read-only"), out=out, cleanup=cleanup)
 
 
 @case
@@ -513,43 +515,37 @@ def case_prepare_disk_full(tmp, ctx):
     full = tmp / "full"
     cleanup = _mount(full, "size=64k")
     out = full / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "100", "--out", str(out)],
-                ("/full", "free space"), out=out, cleanup=cleanup)
+    return Case(_prepare_sample(out, frames=100), ("/full", "free space"), out=out, cleanup=cleanup)
 
 
 @case
 def case_prepare_unknown_profile(tmp, ctx):
     out = tmp / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--source", "synthetic:no-such-profile",
-                 "--out", str(out)], ("no-such-profile",), out=out)
+    return Case(_prepare_sample(out, "--source", "synthetic:no-such-profile"), ("no-such-profile",), out=out)
 
 
 @case
 def case_prepare_tiny_heatmaps(tmp, ctx):
     out = tmp / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--heatmap-size", "2", "--out", str(out)],
-                ("heatmap size",), out=out)
+    return Case(_prepare_sample(out, "--heatmap-size", "2"), ("heatmap size",), out=out)
 
 
 @case
 def case_prepare_bad_truncate(tmp, ctx):
     out = tmp / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--truncate", "wide", "--out", str(out)],
-                ("--truncate",), out=out)
+    return Case(_prepare_sample(out, "--truncate", "wide"), ("--truncate",), out=out)
 
 
 @case
 def case_prepare_negative_truncate(tmp, ctx):
     out = tmp / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--truncate", "-2", "--out", str(out)],
-                ("truncation",), out=out)
+    return Case(_prepare_sample(out, "--truncate", "-2"), ("truncation",), out=out)
 
 
 @case
 def case_prepare_negative_jobs(tmp, ctx):
     out = tmp / "s.h5"
-    return Case(["prepare", "sample", "--quiet", "--max-frames", "20", "--jobs", "-1", "--out", str(out)],
-                ("--jobs",), out=out)
+    return Case(_prepare_sample(out, "--jobs", "-1"), ("--jobs",), out=out)
 
 
 @case
