@@ -1,8 +1,10 @@
 """Measure a synthetic 2D detector profile on real Human3.6M motion (the calibration of noise_profiles.yaml).
 
-For every sequence of a subject in shared/data/h36m_motion: project the GT through the 4 real Human3.6M cameras,
-run the profile exactly as ``dwbench.data.synthetic.synthesize`` does, triangulate all four views at every frame
-(unweighted DLT after undistortion) and score the root-relative MPJPE. Prints JSON.
+For every sequence of a subject in shared/data/h36m_motion, placed in the 4 real Human3.6M cameras as
+``dwbench prepare motion`` places it: run the profile as the prepare pipeline does (for version 2, the keypoints
+are the decode of the rendered heatmaps in the GT crops), triangulate all four views at every frame (DLT after
+undistortion, unweighted and confidence-weighted) and Sparse interleaved input at interval 1 (last capture held),
+and score the root-relative MPJPE. Prints JSON.
 
     .venv/bin/python benchmarks/calibrate_noise.py --profile sb-like
     .venv/bin/python benchmarks/calibrate_noise.py --quick          # CI smoke run: 300 frames per sequence
@@ -18,21 +20,16 @@ from pathlib import Path
 import click
 import numpy as np
 
-from dwbench.data.specs import skeleton, split_action
-from dwbench.data.synthetic import canonical_profile, list_profiles, profile_params, sequence_seed, simulate
-from dwbench.geometry.camera import load_h36m_cameras, project
+from dwbench.data.heatmaps import DEFAULT_TRUNCATE, crop_boxes, default_sigma, heatmap_affines
+from dwbench.data.motion import motion_sequences
+from dwbench.data.prepare import gt_keypoints
+from dwbench.data.specs import skeleton
+from dwbench.data.synthetic import canonical_profile, list_profiles, profile_params, read_out, sequence_seed, simulate
 from dwbench.geometry.triangulation import triangulate_cameras
+from dwbench.methods.observations import capture_keypoints, views_at_frames
+from dwbench.schedule import make_schedule
 
 MOTION = Path(__file__).resolve().parents[2] / "shared" / "data" / "h36m_motion"
-
-
-def load_motion(path: Path, subject: str, max_frames: int | None = None):
-    """Yield ``(action, subaction, X)`` with X (T, 17, 3) mm world frame for every sequence of ``subject``."""
-    z = np.load(path / f"{subject}.npz")
-    for seq in sorted({k.split("/")[0] for k in z.files}):
-        X = z[seq + "/rel"].astype(np.float32) * 0.1 + z[seq + "/root"][:, None, :]
-        action, sub = split_action(seq)
-        yield action, sub, X[:max_frames]
 
 
 def root_relative_mpjpe(pred: np.ndarray, gt: np.ndarray, root: int = 0) -> np.ndarray:
@@ -68,46 +65,85 @@ def rising_edges(mask: np.ndarray) -> int:
     return int((np.diff(m, axis=-1) == 1).sum() + m[..., 0].sum())
 
 
+def sparse_keypoints(kp: np.ndarray, conf: np.ndarray, interval: int, fps: float):
+    """Sparse interleaved input at ``interval``: each view's last capture held at every output frame
+    (as ``dwbench run --method triangulate --input sparse``). kp (V, T, J, 2) -> (V, N, J, 2), conf, frames."""
+    sched = make_schedule("interleaved", kp.shape[1], kp.shape[0], interval=interval, fps=fps)
+    uv_cap, cf_cap = capture_keypoints(kp, conf, sched)
+    uv, cf = views_at_frames(sched, uv_cap, cf_cap, sched.output_frames, "hold")
+    return uv, cf, sched.output_frames
+
+
 def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int | None = None,
-              motion: Path = MOTION, fps: float = 50.0) -> dict:
+              motion: Path = MOTION, size: int = 64, truncate: float | None = DEFAULT_TRUNCATE,
+              only_actions: tuple[str, ...] = ()) -> dict:
+    """Measure a profile on ``subject``'s motion placed in the Human3.6M rig exactly as ``dwbench prepare motion``
+    does (GT crops, ``size`` px heatmaps, default sigma, ``truncate``): the keypoints and confidences measured are
+    the ones a store holds (for version 2 the decode of the rendered heatmaps, :func:`read_out`)."""
     name = canonical_profile(profile)
     params = profile_params(name)
-    cams = load_h36m_cameras(subject)
     names = skeleton().names
     unit_heads = [names.index(pairs[0][0]) for pairs in params["swaps"]["units"].values()]
     out_joints = [names.index(n) for n in params["outliers"]["joints"]]
-    per_action: dict[str, list[np.ndarray]] = {}
-    err2d, acfs, weights = [], [], []
+    joint_scale = np.array([float(params["joint_scale"][n]) for n in names])
+    per_action: dict[str, dict[str, list[np.ndarray]]] = {}
+    err2d, acfs, weights, gross_near, ratio_at_truth = [], [], [], [], []
     swap_events = swap_frames = out_events = out_frames = 0
     n_frames_total = 0
     t0 = time.perf_counter()
-    for action, sub, X in load_motion(motion, subject, max_frames):
-        gt2d = np.stack([project(c, X) for c in cams])
-        det = simulate(gt2d, cams, params, sequence_seed(name, seed, f"{subject}/{action}_{sub}"), fps=fps,
-                       action=action, gt3d=X)
-        pred = triangulate_cameras(cams, det.keypoints)
-        per_action.setdefault(action, []).append(root_relative_mpjpe(pred, X))
-        err = det.keypoints - gt2d
+    for seq in motion_sequences(motion, [subject], max_frames=max_frames):
+        if only_actions and seq.action not in only_actions:
+            continue
+        X, cams, fps = seq.gt3d, seq.cameras, seq.fps
+        gt2d = gt_keypoints(seq).astype(np.float64)
+        det = simulate(gt2d, cams, params, sequence_seed(name, seed, seq.name), fps=fps, action=seq.action,
+                       gt3d=X)
+        kp, conf = det.keypoints, det.confidence
+        if int(params.get("model", 1)) >= 2:
+            affine = heatmap_affines(*crop_boxes(gt2d), size)
+            kp, conf, _ = read_out(det.modes, affine, size, default_sigma(size), truncate)
+            kp, conf = kp.astype(np.float64), conf.astype(np.float64)
+        rows = per_action.setdefault(seq.action, {"full": [], "full_w": [], "sparse": [], "sparse_w": []})
+        rows["full"].append(root_relative_mpjpe(triangulate_cameras(cams, kp), X))
+        rows["full_w"].append(root_relative_mpjpe(triangulate_cameras(cams, kp, conf), X))
+        uv, cf, frames = sparse_keypoints(kp, conf, 1, fps)
+        rows["sparse"].append(root_relative_mpjpe(triangulate_cameras(cams, uv, (cf > 0).astype(float)), X[frames]))
+        rows["sparse_w"].append(root_relative_mpjpe(triangulate_cameras(cams, uv, cf), X[frames]))
+        err = kp - gt2d
         err2d.append(np.linalg.norm(err, axis=-1).ravel())
-        clean = ~(det.swapped | det.outlier)
-        acfs.append(pooled_acf(err, clean, 15))
+        gross = det.swapped | det.outlier
+        nominal = float(params["sigma_box"]) * det.box_px[..., None] * joint_scale        # (V, T, J) px
+        gross_near.append((np.linalg.norm(err, axis=-1) <= 2 * nominal)[gross])
+        if gross.any():   # the mode at the true joint during a gross failure, relative to the main mode
+            amp = det.modes[..., 3]
+            ratio_at_truth.append((amp[..., 1] / np.maximum(amp[..., 0], 1e-9))[gross])
+        acfs.append(pooled_acf(err, ~gross, 15))
         weights.append(X.shape[0])
         swap_events += rising_edges(det.swapped[:, :, unit_heads].transpose(0, 2, 1))
         swap_frames += int(det.swapped[:, :, unit_heads].sum())
         out_events += rising_edges(det.outlier[:, :, out_joints].transpose(0, 2, 1))
         out_frames += int(det.outlier[:, :, out_joints].sum())
         n_frames_total += X.shape[0]
-    V = len(cams)
-    seconds = n_frames_total / fps
+    V = 4
+    seconds = n_frames_total / 50.0
     acf = np.average(np.stack(acfs), axis=0, weights=weights)
-    rho, tau = fit_ar1_plus_white(acf, fps)
-    action_means = {a: float(np.concatenate(v).mean()) for a, v in per_action.items()}
-    all_frames = np.concatenate([np.concatenate(v) for v in per_action.values()])
+    rho, tau = fit_ar1_plus_white(acf, 50.0)
     e2d = np.concatenate(err2d)
+
+    def score(kind: str) -> dict:
+        means = {a: float(np.nanmean(np.concatenate(r[kind]))) for a, r in per_action.items()}
+        return {"avg": round(float(np.mean(list(means.values()))), 2),
+                "all": round(float(np.nanmean(np.concatenate([np.concatenate(r[kind]) for r in per_action.values()]))), 2),
+                "per_action": {a: round(m, 1) for a, m in sorted(means.items())}}
+
+    ratios = np.concatenate(ratio_at_truth) if ratio_at_truth else np.zeros(0)
     return {
         "profile": name, "subject": subject, "seed": seed, "frames": n_frames_total,
         "frames_per_sequence": max_frames, "n_sequences": len(weights),
         "mean_2d_error_px": float(e2d.mean()), "median_2d_error_px": float(np.median(e2d)),
+        "gross_within_2sigma_fraction": float(np.concatenate(gross_near).mean()) if gross_near else None,
+        "truth_mode_ratio_in_gross": {"mean": float(ratios.mean()) if ratios.size else None,
+                                      "p90": float(np.percentile(ratios, 90)) if ratios.size else None},
         "temporal": {"lag1_acf": float(acf[1]), "lag5_acf": float(acf[5]), "correlated_fraction": rho,
                      "tau_ms": tau},
         "swaps": {"events_per_s_per_view_unit": swap_events / (seconds * V * len(unit_heads)),
@@ -116,9 +152,8 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
         "outliers": {"events_per_s_per_view_joint": out_events / (seconds * V * len(out_joints)),
                      "frame_fraction": out_frames / (n_frames_total * V * len(out_joints)),
                      "mean_duration_frames": out_frames / max(out_events, 1)},
-        "mpjpe_root_relative_mm": {"avg": float(np.mean(list(action_means.values()))),
-                                   "all": float(all_frames.mean()),
-                                   "per_action": dict(sorted(action_means.items()))},
+        "mpjpe_root_relative_mm": {"full_unweighted": score("full"), "full_weighted": score("full_w"),
+                                   "sparse_k1_unweighted": score("sparse"), "sparse_k1_weighted": score("sparse_w")},
         "seconds": time.perf_counter() - t0,
     }
 
@@ -129,12 +164,13 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
 @click.option("--frames", type=int, default=None, help="frames per sequence (default: all)")
 @click.option("--subject", default="S9")
 @click.option("--seed", type=int, default=0)
+@click.option("--action", "only_actions", multiple=True, help="measure these actions only (calibration work)")
 @click.option("--motion", type=click.Path(path_type=Path), default=MOTION)
-def main(profiles, quick, frames, subject, seed, motion):
+def main(profiles, quick, frames, subject, seed, only_actions, motion):
     if not (motion / f"{subject}.npz").exists():
         sys.exit(f"no motion for {subject} under {motion}")
     n = 300 if quick else frames
-    results = [calibrate(p, subject, seed, n, motion) for p in (profiles or list_profiles())]
+    results = [calibrate(p, subject, seed, n, motion, only_actions=tuple(only_actions)) for p in (profiles or [q for q in list_profiles() if "@" not in q])]
     print(json.dumps(results if len(results) > 1 else results[0], indent=2))
 
 

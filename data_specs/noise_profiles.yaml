@@ -1,13 +1,22 @@
 # Synthetic 2D detector profiles (`synthetic:<name>` sources), read by dwbench.data.synthetic.
 # What a profile must model and the sb-like calibration target: shared/specs/noise-profiles.md.
 # FROZEN once calibrated: changing any number here changes every synthetic result downstream; add a new
-# profile (or bump `version`) instead of editing a published one.
+# version (`NAME@N`) instead of editing a published one. `synthetic:NAME` selects the newest version,
+# `synthetic:NAME@N` a given one; the store records which (`profile` attribute of the source).
+#
+# Version 1 (`sb-like@1`, `cpn-like@1`): confidence computed from the sampled error, a second heatmap mode at the
+# true joint as strong as the keypoint's. Kept so that stores and numbers written with it stay reproducible; not
+# comparable with version 2.
+# Version 2 (`model: 2`): the keypoint is the decode of the detector's own rendered heatmap (the windowed
+# soft-argmax DenseWarper uses) and the confidence its peak; the heatmap's amplitude, width and second mode
+# follow from observable causes only (self-occlusion, the confusable limb's closeness, image speed, joint,
+# action), never from the sampled error (dwbench/data/synthetic.py, _simulate_v2).
 #
 # Units: `*_box` values are fractions of the person's 2D box in that view and frame (the larger side of the
 # bounding box of the ground-truth 2D joints, px), because a top-down detector (CPN, SimpleBaseline) works on
 # a crop of that box and its errors are a roughly fixed number of heatmap pixels; `*_ms` milliseconds;
 # `*_mm` millimetres; rates are events per second per view (per swap unit or per joint).
-version: 1
+version: 2
 
 # Body capsules for self-occlusion (dwbench.data.self_occlusion): [joint a, joint b, radius mm].
 capsules: &capsules
@@ -49,7 +58,7 @@ swap_units: &swap_units
   arms: [[r_elbow, l_elbow], [r_wrist, l_wrist]]
 
 profiles:
-  sb-like:
+  sb-like@1:
     description: >-
       SimpleBaseline-like 2D detector on Human3.6M. Ordinary error: per view, joint and coordinate, a sum of an
       AR(1) process (time constant tau_ms) carrying `correlated_fraction` of the variance and a white part,
@@ -109,7 +118,7 @@ profiles:
       mpjpe_per_action_mm: {Directions: 23.3, Eating: 18.0, Greeting: 50.8, Phoning: 20.4, Photo: 20.3,
                             Posing: 21.6, Purchases: 16.3, Sitting: 15.8, SittingDown: 56.4, Waiting: 49.0,
                             WalkDog: 21.0, WalkTogether: 21.8, Walking: 21.6}
-  cpn-like:
+  cpn-like@1:
     description: >-
       CPN-like 2D detector (worse than sb-like, gross failures spread over all actions). Same model as sb-like
       with a larger ordinary error and higher gross-failure rates everywhere.
@@ -163,3 +172,139 @@ profiles:
       mpjpe_per_action_mm: {Directions: 40.1, Eating: 33.2, Greeting: 39.1, Phoning: 31.6, Photo: 34.3,
                             Posing: 38.8, Purchases: 32.7, Sitting: 31.6, SittingDown: 27.4, Waiting: 37.3,
                             WalkDog: 34.4, WalkTogether: 36.3, Walking: 34.5}
+
+  sb-like@2:
+    description: >-
+      SimpleBaseline-like 2D detector on Human3.6M, version 2: the detector's answer is its heatmap. Errors as in
+      version 1 (AR(1) + white ordinary error growing with occlusion and image speed; left/right swaps while limbs
+      are close; outliers while occluded; rates scaled per action), but the keypoint is the decode of the
+      rendered two-mode heatmap and the confidence its peak, whose amplitude is a noisy logistic function of
+      occlusion, limb proximity, image speed and joint only. The second mode is the other hypothesis (partner
+      limb, or the true joint during a swap) with a proximity-scaled ratio < 1 of the main amplitude, the same
+      distribution with or without a swap; during an outlier, the true joint at a ratio drawn from outlier_ratio.
+    model: 2
+    sigma_box: 0.0057
+    correlated_fraction: 0.7
+    tau_ms: 300
+    occlusion_gain: 1.0
+    blur_box_per_s: 1.0
+    blur_gain: 0.3
+    joint_scale: *joint_scale
+    capsules: *capsules
+    swaps:
+      units: *swap_units
+      rate_per_s: 0.02
+      mean_duration_ms: 400
+      min_frames: 5
+      proximity_box: 0.08
+      proximity_floor: 0.2
+    outliers:
+      joints: [r_knee, r_ankle, l_knee, l_ankle, head, l_elbow, l_wrist, r_elbow, r_wrist]
+      rate_per_s: 0.01
+      mean_duration_ms: 300
+      min_frames: 3
+      distance_box: [0.12, 0.4]
+      occlusion_weight: 3.0
+    action_gross_factor: {Greeting: 14.5, SittingDown: 39.0, Waiting: 13.0}
+    peak:
+      bias: 2.5
+      occlusion_slope: 1.5
+      proximity_slope: 1.0
+      blur_slope: 0.8
+      joint_slope: 2.0
+      noise: 0.5
+      floor: 0.05
+    modes:
+      width_gain: 1.5
+      second_sigma_scale: 1.5
+      rival_ratio: 0.6
+      max_ratio: 0.8
+      outlier_ratio: [0.1, 0.6]
+    # Measured by benchmarks/calibrate_noise.py --profile sb-like (seed 0, all 26 S9 sequences placed as
+    # `dwbench prepare motion` places them, 59,527 frames, 4 real cameras, 64 px heatmaps cut at 3 sigma, GT
+    # crops; keypoints = the decode of the rendered heatmaps), root-relative MPJPE, average of the action means.
+    calibration:
+      subject: S9
+      seed: 0
+      frames: 59527
+      mean_2d_error_px: 4.30
+      median_2d_error_px: 2.55
+      gross_within_2sigma_fraction: 0.0043   # gross-failure joint-views whose keypoint is within 2 nominal sigma of the truth
+      truth_mode_ratio_in_gross: {mean: 0.28, p90: 0.54}   # mode at the true joint / main mode
+      correlated_fraction: 0.72
+      tau_ms: 313
+      lag5_acf: 0.52
+      swap_events_per_s_per_view_unit: 0.035
+      swap_frame_fraction: 0.015
+      outlier_events_per_s_per_view_joint: 0.073
+      outlier_frame_fraction: 0.023
+      full_dlt_unweighted_mm: 27.49
+      full_dlt_weighted_mm: 26.66
+      sparse_k1_unweighted_mm: 29.95
+      sparse_k1_weighted_mm: 29.33
+      full_dlt_unweighted_per_action_mm: {Directions: 25.3, Eating: 18.1, Greeting: 49.8, Phoning: 18.1, Photo: 21.2, Posing: 21.4, Purchases: 17.8, Sitting: 13.6, SittingDown: 58.3, Waiting: 48.9, WalkDog: 20.5, WalkTogether: 21.3, Walking: 22.9}
+  cpn-like@2:
+    description: >-
+      CPN-like 2D detector, version 2 (the model of sb-like@2 with a larger ordinary error and higher gross-failure
+      rates spread over all actions).
+    model: 2
+    sigma_box: 0.0105
+    correlated_fraction: 0.7
+    tau_ms: 300
+    occlusion_gain: 1.0
+    blur_box_per_s: 1.0
+    blur_gain: 0.3
+    joint_scale: *joint_scale
+    capsules: *capsules
+    swaps:
+      units: *swap_units
+      rate_per_s: 0.05
+      mean_duration_ms: 400
+      min_frames: 5
+      proximity_box: 0.08
+      proximity_floor: 0.2
+    outliers:
+      joints: [r_knee, r_ankle, l_knee, l_ankle, head, l_elbow, l_wrist, r_elbow, r_wrist]
+      rate_per_s: 0.02
+      mean_duration_ms: 300
+      min_frames: 3
+      distance_box: [0.12, 0.4]
+      occlusion_weight: 3.0
+    action_gross_factor: {}
+    peak:
+      bias: 2.5
+      occlusion_slope: 1.5
+      proximity_slope: 1.0
+      blur_slope: 0.8
+      joint_slope: 2.0
+      noise: 0.5
+      floor: 0.05
+    modes:
+      width_gain: 1.5
+      second_sigma_scale: 1.5
+      rival_ratio: 0.6
+      max_ratio: 0.8
+      outlier_ratio: [0.1, 0.6]
+    # Measured by benchmarks/calibrate_noise.py --profile cpn-like (seed 0, all 26 S9 sequences placed as
+    # `dwbench prepare motion` places them, 59,527 frames, 4 real cameras, 64 px heatmaps cut at 3 sigma, GT
+    # crops; keypoints = the decode of the rendered heatmaps), root-relative MPJPE, average of the action means.
+    calibration:
+      subject: S9
+      seed: 0
+      frames: 59527
+      mean_2d_error_px: 5.99
+      median_2d_error_px: 4.59
+      gross_within_2sigma_fraction: 0.0228   # gross-failure joint-views whose keypoint is within 2 nominal sigma of the truth
+      truth_mode_ratio_in_gross: {mean: 0.26, p90: 0.53}   # mode at the true joint / main mode
+      correlated_fraction: 0.71
+      tau_ms: 303
+      lag5_acf: 0.51
+      swap_events_per_s_per_view_unit: 0.018
+      swap_frame_fraction: 0.007
+      outlier_events_per_s_per_view_joint: 0.028
+      outlier_frame_fraction: 0.008
+      full_dlt_unweighted_mm: 35.22
+      full_dlt_weighted_mm: 34.26
+      sparse_k1_unweighted_mm: 36.86
+      sparse_k1_weighted_mm: 35.99
+      full_dlt_unweighted_per_action_mm: {Directions: 42.4, Eating: 31.9, Greeting: 40.0, Phoning: 32.9, Photo: 37.5, Posing: 36.5, Purchases: 31.7, Sitting: 27.6, SittingDown: 23.9, Waiting: 38.4, WalkDog: 36.5, WalkTogether: 38.5, Walking: 40.0}

@@ -72,6 +72,9 @@ RUNS = [
     DemoRun("dw_fusion", "densewarper", "sparse", 1, options={"ablation": "fusion"}, eval_stride=16),
     DemoRun("dw_full", "densewarper", "sparse", 1, options={"ablation": "full"}, train="densewarper1",
             eval_stride=16),
+    # the Full references of the same pipeline: four times the images, same decoder and DLT
+    DemoRun("dw_ref_none", "densewarper", "full", options={"ablation": "none"}, eval_stride=16),
+    DemoRun("dw_ref_fusion", "densewarper", "full", options={"ablation": "fusion"}, eval_stride=16),
 ]
 
 

@@ -232,6 +232,7 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
     result: dict[str, Any] = {
         "method": m.name, "label": m.label or m.name, "input": input, "input_type": m.input_type(input),
         "interval": interval, "interval_ms": interval * 1000.0 / store.fps, "window": window, "source": source,
+        "source_profile": _source_profile(store.sequence(names[0]), source),
         "dataset": store.dataset, "split": split, "store": str(store.path), "eval_stride": eval_stride,
         # the method's own default counts: a densewarper run without --option ablation=... is the full model
         "ablation": m.options.get("ablation", options.get("ablation")), "n_frames": int(all_actions.size),
@@ -248,6 +249,16 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
     (tmp / "schedule.json").write_text(json.dumps({str(n): s.to_dict() for n, s in sorted(schedules.items())}))
     (tmp / "metrics.json").write_text(json.dumps(result, indent=2, default=str) + "\n")
     return result
+
+
+def _source_profile(seq, source: str) -> str | None:
+    """The versioned detector profile behind a synthetic source (``synthetic:sb-like@2``), None for others.
+    Stores written before profiles had versions recorded the bare name: that was version 1."""
+    attrs = seq.source_attrs(source)
+    profile = attrs.get("profile")
+    if attrs.get("kind") != "synthetic" or not isinstance(profile, str):
+        return None
+    return profile if "@" in profile else f"{profile}@{int(attrs.get('version', 1))}"
 
 
 def method_options(pairs: list[str] | tuple[str, ...] = (), **named: Any) -> dict[str, Any]:

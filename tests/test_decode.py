@@ -8,7 +8,8 @@ import torch
 
 from dwbench.errors import DwbenchError
 from dwbench.geometry.camera import apply_affine, crop_affine, invert_affine
-from dwbench.methods.densewarper.decode import heatmap_to_image, joint_2d_smooth_loss, soft_argmax_windowed
+from dwbench.data.heatmaps import soft_argmax_windowed
+from dwbench.methods.densewarper.decode import heatmap_to_image, joint_2d_smooth_loss
 
 
 def _direct_soft_argmax(hm, T, r):

@@ -131,8 +131,10 @@ def test_checkpoint_for_another_schedule_is_refused(store, trained, tmp_path):
         run(store, "densewarper", input="sparse", interval=2, source=SB, out=tmp_path / "r",
             options={"checkpoint": str(trained)})
     assert not (tmp_path / "r").exists()
-    with pytest.raises(DwbenchError, match="sparse"):
-        run(store, "densewarper", input="full", source=SB, out=tmp_path / "r2", options={"ablation": "none"})
+    # full input is for the Full references (ablation none / fusion); a trained Warper has nothing to warp
+    with pytest.raises(DwbenchError, match="needs no warping"):
+        run(store, "densewarper", input="full", source=SB, out=tmp_path / "r2", options={"checkpoint": str(trained)})
+    assert not (tmp_path / "r2").exists()
 
 
 def test_training_is_deterministic_and_resumable(store, tmp_path):

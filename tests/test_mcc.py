@@ -96,7 +96,7 @@ def test_short_training_beats_linear_then_runs_and_refuses_other_schedules(store
     from dwbench.runner import run
     m = run(store, "interp-mcc", input="sync", interval=2, out=tmp_path / "run", options={"checkpoint": str(out)})
     lin = run(store, "interp-linear", input="sync", interval=2, out=tmp_path / "lin")
-    assert m["label"] == "MCC-style (reconstructed)"
+    assert m["label"] == "MCC-style (reconstructed, weighted keyframes)"
     assert m["mpjpe_abs_mm"]["all"] < lin["mpjpe_abs_mm"]["all"]
     import h5py
     with h5py.File(tmp_path / "run" / "predictions.h5") as a, h5py.File(tmp_path / "lin" / "predictions.h5") as b:

@@ -371,11 +371,12 @@ def test_crops_from_each_sources_own_joints(tmp_path):
         src = "synthetic:cpn-like"
         kp, _ = sa.keypoints(src)
         A = sa.heatmap_affine(src)
-        # the noisy joints' own box: mapped into their heatmap they span exactly the padded square's middle
+        # the detector's own box (around its heatmap modes): its keypoints, the decodes of those heatmaps, span
+        # the padded square's middle up to the decoder's sub-pixel error
         hm_kp = apply_affine(A, kp)
         lo, hi = hm_kp.min(-2), hm_kp.max(-2)
-        assert np.allclose((lo + hi) / 2, 15.5, atol=1e-2)  # centred in the 32 px heatmap
-        assert np.allclose((hi - lo).max(-1), 32 / 1.25, rtol=1e-3)  # side = 1.25 x the joints' larger extent
+        assert np.allclose((lo + hi) / 2, 15.5, atol=0.5)  # centred in the 32 px heatmap
+        assert np.allclose((hi - lo).max(-1), 32 / 1.25, atol=1.0)  # side = 1.25 x the joints' larger extent
         # GT keeps the GT box in both; the noisy source's box differs from the GT one only in "source" mode
         assert np.array_equal(sa.heatmap_affine("gt"), sb.heatmap_affine("gt"))
         assert np.array_equal(sb.heatmap_affine(src), sb.heatmap_affine("gt"))

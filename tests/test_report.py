@@ -129,9 +129,10 @@ def test_paper_rows_and_delta(runs):
     assert pdw.cells["avg"] == pytest.approx(22.3)
     assert [pdw.cells[a] for a in ACTIONS] == pytest.approx(paper_dw["per_action"])
     assert _row(t, "Triangulate").cells.get("delta") is None  # Algebraic is Full in the paper: no match
-    # Paper rows only appear in the sections of their own source; none for synthetic sources.
+    # Beside a synthetic stand-in the paper's real-detector rows appear, labelled as such.
     syn = next(s for s in t.sections if s.source.startswith("synthetic"))
-    assert all(r.origin == "run" for r in syn.rows)
+    assert all("(paper, real SimpleBaseline)" in r.cells["method"] for r in syn.rows if r.origin == "paper")
+    assert any(r.origin == "paper" for r in syn.rows)
     gt = next(s for s in t.sections if s.source == "gt")
     assert "DenseWarper (paper)" in [r.cells["method"] for r in gt.rows]
     # The paper's DenseWarper (SB) beats ours in the SB section: it, not ours, is bold.
@@ -335,3 +336,58 @@ def test_cli_report(runs, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["report", "--help"])
     assert "Examples:" in capsys.readouterr().out.split("Options:")[-1]
+
+
+# -- fair labels (issue 12) ----------------------------------------------------------------------
+
+def _labels(table):
+    return [r.cells["method"] for s in table.sections for r in s.rows if r.origin == "run"]
+
+
+def test_rows_that_would_read_alike_say_what_differs(tmp_path):
+    dirs = [make_run(tmp_path, f"tri_k{k}", "Triangulate (weighted)", "Sparse", "synthetic:sb-like", 20.0 + k,
+                     interval=k) for k in (1, 6, 12)]
+    dirs += [make_run(tmp_path / "a", "same", "Algebraic", "Full", "synthetic:sb-like", 27.0),
+             make_run(tmp_path / "b", "same", "Algebraic", "Full", "synthetic:sb-like", 27.0)]
+    t = build_table(dirs, "per-action", "mpjpe")
+    labels = _labels(t)
+    assert len(labels) == len(set(labels)), labels
+    assert "Triangulate (weighted) [k=6]" in labels
+
+
+def test_synthetic_profile_versions_get_their_own_sections_and_the_real_detector_rows(tmp_path):
+    a = make_run(tmp_path, "v1", "Algebraic", "Full", "synthetic:sb-like", 26.0)
+    b = make_run(tmp_path, "v2", "Algebraic", "Full", "synthetic:sb-like", 27.5)
+    for d, profile in ((a, "synthetic:sb-like@1"), (b, "synthetic:sb-like@2")):
+        m = json.loads((d / "metrics.json").read_text())
+        m["source_profile"] = profile
+        (d / "metrics.json").write_text(json.dumps(m))
+    t = build_table([a, b], "per-action", "mpjpe", paper=True)
+    assert [s.title for s in t.sections] == ["2D = synthetic (sb-like@1)", "2D = synthetic (sb-like@2)"]
+    paper_rows = [r.cells["method"] for r in t.sections[1].rows if r.origin == "paper"]
+    assert "Algebraic (paper, real SimpleBaseline)" in paper_rows
+
+
+def test_caption_notes_other_stores_and_action_counts(tmp_path):
+    a = make_run(tmp_path, "a", "Algebraic", "Full", "gt", 27.0, missing=("Smoking", "Discussion"))
+    b = make_run(tmp_path, "b", "Triangulate (weighted)", "Full", "gt", 25.0, missing=("Smoking", "Discussion"))
+    for d, store in ((a, "x.h5"), (b, "y.h5")):
+        m = json.loads((d / "metrics.json").read_text())
+        m["store"] = store
+        (d / "metrics.json").write_text(json.dumps(m))
+    cap = build_table([a, b], "per-action", "mpjpe").caption
+    assert "2 different stores" in cap and "13 actions" in cap
+
+
+def test_plot_series_never_merge_two_runs_at_one_interval(tmp_path):
+    from dwbench.report.plots import _add_point, _unique_run_labels
+    from dwbench.report.tables import load_run
+
+    series = {}
+    r1 = load_run(make_run(tmp_path, "r1", "X", "Sparse", "gt", 1.0))
+    r2 = load_run(make_run(tmp_path, "r2", "X", "Sparse", "gt", 2.0))
+    _add_point(series, "X", 20.0, 1.0, r1)
+    _add_point(series, "X", 20.0, 2.0, r2)
+    assert len(series) == 2
+    labels = _unique_run_labels([r1, r2])
+    assert len(set(labels)) == 2

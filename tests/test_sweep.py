@@ -104,7 +104,7 @@ def test_local_sweep_matches_direct_runs(local_sweep, store, tmp_path):
         assert got["mpjpe_mm"] == direct["mpjpe_mm"] and got["p_mpjpe_mm"] == direct["p_mpjpe_mm"]
         assert got["interval"] == c["interval"] and Path(cell["dir"]).name.endswith(cell["dir"][-16:])
     report = (out / "report.md").read_text()
-    assert "interval (mpjpe)" in report and "Triangulate+SLERP" in report
+    assert "interval (mpjpe)" in report and "Triangulate (weighted)+SLERP" in report
     assert (out / "report.csv").read_text().startswith("table,")
     assert "tabular" in (out / "report.tex").read_text()
 

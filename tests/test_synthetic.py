@@ -7,10 +7,10 @@ import pytest
 from scipy.stats import spearmanr
 
 from dwbench.data.self_occlusion import self_occlusion
-from dwbench.data.specs import skeleton, split_action
+from dwbench.data.specs import skeleton
 from dwbench.data.synthetic import (list_profiles, profile_params, sequence_seed, simulate, synthesize)
 from dwbench.errors import DwbenchError
-from dwbench.geometry.camera import Camera, load_h36m_cameras, project, undistort_points
+from dwbench.geometry.camera import Camera, load_h36m_cameras, project
 
 FPS = 50.0
 NAMES = skeleton().names
@@ -73,7 +73,8 @@ def test_profiles_listed_and_documented():
 
 
 # The published profiles are frozen (noise-profiles.md): a change to their parameters must be a new profile.
-FROZEN = {"sb-like": "4a639ad6bcabcfc9", "cpn-like": "923b85770ad4d621"}
+FROZEN = {"sb-like@1": "4a639ad6bcabcfc9", "cpn-like@1": "923b85770ad4d621",
+          "sb-like@2": "e78461f1d5a275fa", "cpn-like@2": "8432eb6d6aada3b7"}
 
 
 def test_published_profiles_frozen():
@@ -93,7 +94,7 @@ def test_synthesize_shapes_and_determinism(scene):
     assert a.keypoints.shape == (4, 200, 17, 2) and a.keypoints.dtype == np.float32
     assert a.confidence.shape == (4, 200, 17) and a.confidence.dtype == np.float32
     assert a.modes.shape == (4, 200, 17, 2, 4) and a.modes.dtype == np.float32
-    assert a.attrs == {"profile": "synthetic:sb-like", "seed": 3}
+    assert a.attrs == {"profile": "synthetic:sb-like@2", "seed": 3, "version": 2}
     for f in ("keypoints", "confidence", "modes"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert np.all((a.confidence >= 0) & (a.confidence <= 1))
@@ -243,7 +244,10 @@ def test_outliers_rate_and_distance(scene):
     joints = [J[n] for n in p["outliers"]["joints"]]
     runs = [r for v in range(4) for j in joints for r in runs_of(det.outlier[v, :, j])]
     rate = len(runs) / (4 * len(joints) * T / FPS)
-    assert 0.03 < rate < 0.065, rate
+    # version 2: the configured rate at no occlusion, raised by the occlusion (not renormalised per clip, so
+    # that a frame's noise does not depend on the rest of the clip)
+    expected = 0.05 * np.mean(1.0 + p["outliers"]["occlusion_weight"] * det.occlusion[..., joints])
+    assert 0.6 * expected < rate < 1.3 * expected, (rate, expected)
     assert min(n for s, n in runs if s + n < T) >= p["outliers"]["min_frames"]
     assert not det.outlier[..., J["pelvis"]].any()
     m = det.outlier & ~det.swapped
@@ -279,30 +283,33 @@ def test_without_gt3d_still_runs(scene):
 
 # -- calibration on real motion -------------------------------------------------------------------
 
-def dlt(cams, uv):
-    """Unweighted DLT of all views, brute force per point: uv (V, N, 2) distorted px -> (N, 3) mm."""
-    pin = np.stack([undistort_points(c, uv[v]) for v, c in enumerate(cams)])
-    P = [c.P for c in cams]
-    rows = np.concatenate([pin[v][..., 0:1] * P[v][2] - P[v][0] for v in range(len(cams))] +
-                          [pin[v][..., 1:2] * P[v][2] - P[v][1] for v in range(len(cams))], axis=-1)
-    A = rows.reshape(-1, 2 * len(cams), 4)
-    Xh = np.linalg.svd(A)[2][:, -1]
-    return Xh[:, :3] / Xh[:, 3:]
-
-
 def test_calibration_sb_like_on_s9(motion_dir):
-    cams = load_h36m_cameras("S9")
-    z = np.load(motion_dir / "S9.npz")
+    """Every S9 clip, placed and cropped as `dwbench prepare motion` does, its noise simulated over the whole
+    clip and its heatmaps decoded (the keypoints a store holds) at every 10th frame: the unweighted Full DLT is
+    the recorded calibration (27.5 mm, the paper's Algebraic Full with SimpleBaseline), with the gross-failure
+    actions well above the others."""
+    from dwbench.data.heatmaps import crop_boxes, default_sigma, heatmap_affines
+    from dwbench.data.motion import motion_sequences
+    from dwbench.data.prepare import gt_keypoints
+    from dwbench.data.synthetic import read_out
+    from dwbench.geometry.triangulation import triangulate_cameras
+
+    p = profile_params("sb-like")
     per_action = {}
-    for seq in sorted({k.split("/")[0] for k in z.files}):
-        X = (z[seq + "/rel"].astype(np.float32) * 0.1 + z[seq + "/root"][:, None, :])[:400]
-        action, sub = split_action(seq)
-        gt2d = np.stack([project(c, X) for c in cams])
-        src = synthesize(gt2d, cams, "sb-like", seed=0, key=f"S9/{action}_{sub}", fps=FPS, gt3d=X)
-        T = X.shape[0]
-        pred = dlt(cams, src.keypoints.astype(np.float64).reshape(4, -1, 2)).reshape(T, 17, 3)
-        err = np.linalg.norm((pred - pred[:, :1]) - (X - X[:, :1]), axis=-1).mean()
-        per_action.setdefault(action, []).append(err)
-    avg = np.mean([np.mean(v) for v in per_action.values()])
-    assert 20.0 < avg < 35.0, per_action
-    assert np.mean(per_action["SittingDown"]) > np.mean(per_action["Walking"])
+    for seq in motion_sequences(motion_dir, ["S9"]):
+        gt2d = gt_keypoints(seq).astype(np.float64)
+        det = simulate(gt2d, seq.cameras, p, sequence_seed("sb-like", 0, seq.name), fps=FPS, action=seq.action,
+                       gt3d=seq.gt3d)
+        every = slice(None, None, 10)
+        A = heatmap_affines(*crop_boxes(gt2d[:, every]), 64)
+        kp, _, _ = read_out(det.modes[:, every], A, 64, default_sigma(64), 3.0)
+        X = seq.gt3d[every]
+        pred = triangulate_cameras(seq.cameras, kp.astype(np.float64))     # the DLT `triangulate` runs
+        per_action.setdefault(seq.action, []).append(np.linalg.norm((pred - pred[:, :1]) - (X - X[:, :1]),
+                                                                    axis=-1))
+    means = {a: float(np.concatenate(v, axis=0).mean()) for a, v in per_action.items()}
+    avg = np.mean(list(means.values()))
+    assert abs(avg - p["calibration"]["full_dlt_unweighted_mm"]) < 1.5, means
+    hard = np.mean([means[a] for a in ("Greeting", "SittingDown", "Waiting")])
+    easy = np.mean([v for a, v in means.items() if a not in ("Greeting", "SittingDown", "Waiting")])
+    assert hard > 2.0 * easy, means

@@ -18,14 +18,21 @@ Gaussian (stores written before the option: they carry no ``heatmap_truncate`` a
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..errors import DwbenchError
 from ..geometry.camera import apply_affine, crop_affine
 
+if TYPE_CHECKING:  # torch is imported where it is used: reading a params store should not pay for it
+    import torch
+
 
 # The official generator's window half-width, in sigmas.
 DEFAULT_TRUNCATE = 3.0
+# Heatmap side px at which the official decoder constants are given (they scale with the size here).
+OFFICIAL_SIZE = 96
 
 
 def default_sigma(heatmap_size: int) -> float:
@@ -220,3 +227,168 @@ def decode_heatmaps(hm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x = ix + offset(ix, W, 1)
     y = iy + offset(iy, H, W)
     return np.stack([x, y], axis=-1).astype(np.float32), maxval.astype(np.float32)
+
+
+# -- the decoder every heatmap method and the synthetic detector share ---------------------------
+
+def soft_argmax_windowed(hm: "torch.Tensor", temperature: float = 0.05, radius: float | None = None,
+                         min_peak: float = 0.01) -> tuple["torch.Tensor", "torch.Tensor"]:
+    """Windowed soft-argmax: softmax(hm / T) restricted to a disc around the hard argmax.
+
+    Args:
+        hm: (*, J, H, W) heatmaps (un-normalised).
+        temperature: T of the softmax (official 0.05).
+        radius: window radius in heatmap px (default 7.5 * W / 96, the official 15-px-wide window scaled).
+        min_peak: channels whose max is <= this decode to (0, 0) (official 0.01).
+
+    Returns:
+        coords (*, J, 2) as (x, y) heatmap px (pixel centres at integers), differentiable w.r.t. ``hm``;
+        maxval (*, J) the peak value.
+    """
+    if hm.dim() < 3:
+        raise DwbenchError(f"soft_argmax_windowed: hm must be (*, J, H, W), got {tuple(hm.shape)}")
+    H, W = hm.shape[-2:]
+    dy, dx = disc_offsets(W, radius, hm.device)
+    flat = hm.flatten(-2)
+    maxval, arg = flat.max(-1)
+    py, px = (arg // W)[..., None] + dy, (arg % W)[..., None] + dx       # (*, J, K) window pixels
+    inside = (py >= 0) & (py < H) & (px >= 0) & (px < W)
+    vals = flat.gather(-1, (py.clamp(0, H - 1) * W + px.clamp(0, W - 1)))
+    coords = window_softargmax(vals, inside, px, py, maxval, temperature, min_peak)
+    return coords, maxval
+
+
+def disc_offsets(width: int, radius: float | None = None, device=None):
+    """(dy, dx) (K,) int64 torch offsets of the soft-argmax window: the disc of ``radius`` heatmap px (default
+    7.5 * width / 96, the official 15-px window scaled), row-major."""
+    import torch
+
+    r = 7.5 * width / OFFICIAL_SIZE if radius is None else float(radius)
+    R = int(r)
+    d = torch.arange(-R, R + 1, device=device)
+    dy, dx = d.repeat_interleave(len(d)), d.repeat(len(d))
+    disc = dx * dx + dy * dy <= r * r
+    return dy[disc], dx[disc]
+
+
+def window_softargmax(vals, inside, px, py, maxval, temperature: float = 0.05, min_peak: float = 0.01):
+    """The soft-argmax of the window pixels: ``vals`` (*, K) heatmap values at pixels ``(px, py)`` (*, K), of
+    which ``inside`` (*, K) lie in the map, ``maxval`` (*,) the map's max -> (x, y) (*, 2) heatmap px.
+
+    Softmax over the window's pixels inside the map (only they are read: ~80 of H*W at 64 px); subtracting the
+    max keeps exp() finite at T = 0.05. Channels whose max is <= ``min_peak`` decode to (0, 0)."""
+    import torch
+
+    e = torch.exp((vals - maxval.detach()[..., None]) / temperature) * inside
+    p = e / e.sum(-1, keepdim=True)
+    coords = torch.stack([(p * px.to(vals.dtype)).sum(-1), (p * py.to(vals.dtype)).sum(-1)], dim=-1)
+    return torch.where((maxval > min_peak)[..., None], coords, torch.zeros_like(coords))
+
+
+def _axis_gaussians_at(centre: np.ndarray, sigma: np.ndarray, k: np.ndarray, truncate: float | None) -> np.ndarray:
+    """:func:`_axis_gaussians` at pixel indices ``k`` (*, n) instead of 0..size-1: the same float32 operations
+    element by element, so the same bits where the two meet."""
+    d = k.astype(np.float32) - centre[..., None]
+    g = np.exp(d * d * (-0.5 / (sigma[..., None] * sigma[..., None])))
+    if truncate is not None:
+        g *= np.abs(d) <= np.float32(truncate) * sigma[..., None]
+    return g
+
+
+def _decode_local(p: np.ndarray, size: int, truncate: float | None):
+    """Decode heatmaps (N, 2, 4) from two patches around the modes' centres instead of the whole map.
+
+    The values on the patches are computed exactly as :func:`render_heatmaps` computes them (then rounded to
+    float16); the result is certified equal to the whole-map decode when (a) no pixel outside the patches can
+    reach the patches' maximum (each mode is bounded there by its Gaussian at the patch edge) and (b) the
+    soft-argmax window around the maximum lies inside the patches. Returns coords (N, 2), peak (N,) and the
+    certified mask (N,); uncertified rows are left for the whole-map decode.
+    """
+    import torch
+
+    N = len(p)
+    dy, dx = disc_offsets(size)
+    R = int(max(dy.abs().max(), dx.abs().max())) + 2
+    span = np.arange(-R, R + 1)
+    sig = np.maximum(p[..., 2], np.float32(1e-3))                               # (N, 2)
+    cx = np.clip(np.rint(p[..., 0]), 0, size - 1).astype(np.int64)              # (N, 2) patch centres
+    cy = np.clip(np.rint(p[..., 1]), 0, size - 1).astype(np.int64)
+    # patch pixel coordinates of both patches: (N, 2 patches, n) per axis
+    kx, ky = cx[..., None] + span, cy[..., None] + span
+    ok_x, ok_y = (kx >= 0) & (kx < size), (ky >= 0) & (ky < size)
+    kxc, kyc = np.clip(kx, 0, size - 1), np.clip(ky, 0, size - 1)
+    # each mode's axis factors at each patch's pixels: (N, patch, mode, n)
+    gx = _axis_gaussians_at(p[:, None, :, 0], sig[:, None, :], kxc[:, :, None, :].astype(np.float32), truncate)
+    gy = _axis_gaussians_at(p[:, None, :, 1], sig[:, None, :], kyc[:, :, None, :].astype(np.float32), truncate)
+    gy *= p[:, None, :, 3, None]
+    vals = gy[:, :, 0, :, None] * gx[:, :, 0, None, :]                          # (N, patch, n, n)
+    if np.any(p[:, 1, 3] != 0):
+        vals += gy[:, :, 1, :, None] * gx[:, :, 1, None, :]
+    vals = to_float16(vals).astype(np.float32)
+    vals[~(ok_y[:, :, :, None] & ok_x[:, :, None, :])] = -np.inf               # patch pixels off the map
+    n = 2 * R + 1
+    # the first maximum in row-major order, as argmax over the whole map picks it: a patch's own order is
+    # row-major, so take each patch's first maximum, then the larger (on a tie, the one first in the map)
+    first = vals.reshape(N, 2, n * n).argmax(-1)                                 # (N, 2)
+    best = np.take_along_axis(vals.reshape(N, 2, n * n), first[..., None], -1)[..., 0]
+    fy, fx = np.divmod(first, n)
+    fidx = (cy - R + fy) * size + (cx - R + fx)                                  # (N, 2) flat index in the map
+    pick = np.where(best[:, 1] > best[:, 0], 1, np.where((best[:, 1] == best[:, 0]) & (fidx[:, 1] < fidx[:, 0]),
+                                                           1, 0))
+    peak = np.take_along_axis(best, pick[:, None], 1)[:, 0]
+    arg = np.take_along_axis(fidx, pick[:, None], 1)[:, 0]
+    # (a) nothing outside the patches reaches the peak: outside a patch a mode is below its edge value
+    edge = np.float32(R) + np.float32(0.5)
+    bound = (p[:, :, 3] * np.exp(-0.5 * (edge / sig) ** 2)
+             * (1.0 if truncate is None else (edge <= truncate * sig))).sum(-1)
+    ok = bound * (1 + 2.0 ** -9) < peak * (1 - 2.0 ** -9)
+    # (b) the window around the peak lies inside a patch (or outside the map)
+    ay, ax = np.divmod(arg.astype(np.int32), np.int32(size))
+    wy = ay[:, None] + dy.numpy().astype(np.int32)                               # (N, K)
+    wx = ax[:, None] + dx.numpy().astype(np.int32)
+    in_map = (wy >= 0) & (wy < size) & (wx >= 0) & (wx < size)
+    cy32, cx32 = cy.astype(np.int32), cx.astype(np.int32)
+    in0 = (np.abs(wy - cy32[:, :1]) <= R) & (np.abs(wx - cx32[:, :1]) <= R)
+    in1 = (np.abs(wy - cy32[:, 1:]) <= R) & (np.abs(wx - cx32[:, 1:]) <= R)
+    ok &= np.all(~in_map | in0 | in1, axis=-1)
+    # window values from the patches: patch 0 where it holds the pixel, else patch 1
+    which = np.where(in0, 0, 1).astype(np.int32)
+    rows = np.clip(wy - np.where(in0, cy32[:, :1], cy32[:, 1:]) + R, 0, 2 * R)
+    cols = np.clip(wx - np.where(in0, cx32[:, :1], cx32[:, 1:]) + R, 0, 2 * R)
+    wv = vals.reshape(N, -1)[np.arange(N, dtype=np.int32)[:, None], (which * n + rows) * n + cols]
+    coords = window_softargmax(torch.from_numpy(wv), torch.from_numpy(in_map),
+                               torch.from_numpy(wx.astype(np.float32)), torch.from_numpy(wy.astype(np.float32)),
+                               torch.from_numpy(peak.astype(np.float32)))
+    return coords.numpy(), peak.astype(np.float32), ok
+
+
+def decode_store_heatmaps(params: np.ndarray, size: int, truncate: float | None = DEFAULT_TRUNCATE,
+                          chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """Decode heatmaps exactly as a store hands them out: render ``params`` (*, J, 2, 4) heatmap px, round to
+    float16 (what both store modes return), windowed soft-argmax. Computed on patches around the modes
+    (:func:`_decode_local`, certified equal) and on the whole map where the patches cannot certify it.
+
+    Returns:
+        coords (*, J, 2) float32 ``(x, y)`` heatmap px and peak (*, J) float32, the same numbers DenseWarper's
+        decoder gives for those heatmaps.
+    """
+    import torch
+
+    p = np.asarray(params, dtype=np.float32)
+    lead = p.shape[:-3]
+    J = p.shape[-3]
+    flat = p.reshape((-1, 2, 4))
+    coords = np.empty((len(flat), 2), np.float32)
+    peak = np.empty(len(flat), np.float32)
+    step = chunk * J
+    for i in range(0, len(flat), step):
+        c, m, ok = _decode_local(flat[i:i + step], size, truncate)
+        coords[i:i + step], peak[i:i + step] = c, m
+        rest = np.flatnonzero(~ok)
+        for k in range(0, len(rest), step):   # the few the patches cannot certify: the whole map
+            idx = i + rest[k:k + step]
+            hm = to_float16(render_heatmaps(flat[idx][:, None], size, truncate)).astype(np.float32)
+            with torch.no_grad():
+                c2, m2 = soft_argmax_windowed(torch.from_numpy(hm))
+            coords[idx], peak[idx] = c2.numpy()[:, 0], m2.numpy()[:, 0]
+    return coords.reshape(lead + (J, 2)), peak.reshape(lead + (J,))

@@ -101,13 +101,15 @@ def motion_to_sequences(motion: dict[str, np.ndarray], subject_of: callable, *, 
         if wanted is not None and subject not in wanted:
             continue
         action, sub = split_action(raw)
-        gt = motion[key][:max_frames] if max_frames else motion[key]
         name = f"{subject}/{action}_{sub}"
         try:
             try:
-                gt, cams = place_in_rig(gt, subject, rig)
+                # placed as a whole clip, then cut: a frame's pose (and so its synthetic noise) must not
+                # depend on how much of the clip is prepared
+                gt, cams = place_in_rig(motion[key], subject, rig)
             except DwbenchError as e:
                 raise DwbenchError(f"{name}: {e}") from None
+            gt = gt[:max_frames] if max_frames else gt
             seq = SequenceData(subject=subject, action=action, subaction=sub,
                                gt3d=np.ascontiguousarray(gt, np.float32), cameras=cams, fps=MOTION_FPS,
                                split=default_split(subject))

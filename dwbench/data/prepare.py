@@ -8,6 +8,8 @@ detector's own heatmaps keep their own affine.
 
 from __future__ import annotations
 
+import dataclasses
+
 import functools
 import os
 from pathlib import Path
@@ -121,8 +123,10 @@ def make_source(seq: SequenceData, spec: str, gt2d: np.ndarray, seed: int) -> So
 
 
 def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, crop_size: int,
-                    sigma: float, truncate: float | None = DEFAULT_TRUNCATE) -> SourceHeatmaps | None:
-    """Heatmap description of one source: modes -> params in heatmap px through the crop ``affine`` (V, T, 2, 3)."""
+                    sigma: float, truncate: float | None = DEFAULT_TRUNCATE,
+                    params: np.ndarray | None = None) -> SourceHeatmaps | None:
+    """Heatmap description of one source: modes -> params in heatmap px through the crop ``affine`` (V, T, 2, 3)
+    (or ``params`` as given: the ones a synthetic detector's answer was read out of)."""
     if mode == "none":
         return SourceHeatmaps(mode="none", size=size, crop_size=crop_size, affine=affine)
     if src.heatmaps is not None:
@@ -131,9 +135,11 @@ def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, 
         hm = np.asarray(src.heatmaps)
         return SourceHeatmaps(mode="dense", size=int(hm.shape[-1]), crop_size=crop_size,
                               affine=np.asarray(src.heatmap_affine), dense=hm)
-    modes = gt_modes(src.keypoints) if src.modes is None else np.asarray(src.modes, dtype=np.float32)
-    return SourceHeatmaps(mode=mode, size=size, crop_size=crop_size, affine=affine,
-                          params=heatmap_params(modes, affine, sigma), truncate=truncate)
+    if params is None:
+        modes = gt_modes(src.keypoints) if src.modes is None else np.asarray(src.modes, dtype=np.float32)
+        params = heatmap_params(modes, affine, sigma)
+    return SourceHeatmaps(mode=mode, size=size, crop_size=crop_size, affine=affine, params=params,
+                          truncate=truncate)
 
 
 def _progress(quiet: bool):
@@ -312,10 +318,17 @@ def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: 
     for spec in specs_:
         name = parse_source(spec)[0]
         src = make_source(seq, spec, gt2d, seed)
-        out.sources[name] = src
+        # with crop_from=source a detector's box comes from its own main modes (its answer needs the crop)
         own = affine if crop_from == "gt" else heatmap_affines(*crop_boxes(src.keypoints), size)
+        params = None
+        if src.answer_is_heatmap:
+            from .synthetic import read_out
+
+            kp, conf, params = read_out(src.modes, own, size, sigma, truncate)
+            src = dataclasses.replace(src, keypoints=kp, confidence=conf)
+        out.sources[name] = src
         hms[name] = source_heatmaps(src, own, mode=heatmaps, size=size, crop_size=crop_size, sigma=sigma,
-                                    truncate=truncate)
+                                    truncate=truncate, params=params)
     out.validate()
     return out, hms
 

@@ -20,7 +20,8 @@ class Source2D:
 
     Attributes:
         keypoints: (V, T, J, 2) float32 pixels in each view's original image (distorted image coordinates).
-        confidence: (V, T, J) float32 in [0, 1].
+        confidence: (V, T, J) float32 in [0, 1] (a synthetic detector's heatmap peak can exceed 1 by a few %
+            where two modes overlap, as a real detector's maxval can).
         modes: optional (V, T, J, 2, 4) float32 description of the detector's heatmap as two Gaussian
             modes in the ORIGINAL image: ``[x_px, y_px, sigma_scale, amplitude]`` for the main mode and a
             second mode (amplitude 0 = none). ``sigma_scale`` multiplies the store's base heatmap sigma.
@@ -30,6 +31,9 @@ class Source2D:
         heatmap_affine: optional (V, T, 2, 3) float32 image px -> heatmap px affine of each crop (only with
             ``heatmaps``; otherwise the prepare pipeline computes the crops).
         attrs: free-form JSON-able attributes (profile name, seed, detector name, ...).
+        answer_is_heatmap: the keypoints and confidence are to be read out of the rendered ``modes`` once the
+            crops are known (a synthetic detector from version 2 on: its keypoint is the decode of its own
+            heatmap, its confidence that heatmap's peak; :func:`dwbench.data.synthetic.read_out`).
     """
 
     keypoints: np.ndarray
@@ -38,6 +42,7 @@ class Source2D:
     heatmaps: np.ndarray | None = None
     heatmap_affine: np.ndarray | None = None
     attrs: dict = field(default_factory=dict)
+    answer_is_heatmap: bool = False
 
 
 @dataclass

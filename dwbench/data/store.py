@@ -214,6 +214,16 @@ class Sequence:
                                f"(has: {', '.join(self.sources) or 'none'})", self._store.path)
         return self._g["sources"][source]
 
+    def source_attrs(self, source: str) -> dict:
+        """The attributes a source was written with (``{"kind": "synthetic", "profile": "synthetic:sb-like@2",
+        "seed": 0, "version": 2}`` for a synthetic detector); ``{}`` where none were recorded."""
+        raw = self._source(source).attrs.get("attrs")
+        try:
+            out = json.loads(_str(raw)) if raw is not None else {}
+        except ValueError:
+            raise DwbenchError(f"{self.name}: source {source!r} has unreadable attrs", self._store.path) from None
+        return out if isinstance(out, dict) else {}
+
     def _read_small(self, source: str, key: str) -> np.ndarray:
         if (source, key) not in self._small:
             g = self._source(source)
@@ -301,10 +311,6 @@ class Sequence:
             return out
         raise DwbenchError(f"{self.name}: source {source!r} has no heatmaps (mode 'none'); "
                            f"prepare the store with --heatmaps params or dense", self._store.path)
-
-    def source_attrs(self, source: str) -> dict:
-        """The source's own attributes (profile, seed, ...)."""
-        return json.loads(_str(self._source(source).attrs.get("attrs", "{}")))
 
     def __repr__(self) -> str:
         return f"Sequence({self.name!r}, T={self.n_frames}, V={self.n_views}, sources={self.sources})"

@@ -35,6 +35,9 @@ from .sequence import Source2D
 from .specs import load_yaml, skeleton, split_action
 
 PREFIX = "synthetic:"
+# The crop side in boxes (dwbench.data.heatmaps.crop_boxes default padding): how wide a heatmap mode is in boxes.
+CROP_PADDING = 1.25
+VERSION_SEP = "@"  # "sb-like@1": a published profile version; a bare name is the newest
 
 
 # -- profiles ----------------------------------------------------------------------------------
@@ -46,17 +49,41 @@ def _profiles() -> dict:
     return spec["profiles"]
 
 
+def _split_version(short: str) -> tuple[str, int | None]:
+    base, sep, version = short.partition(VERSION_SEP)
+    if not sep:
+        return base, None
+    if not version.isdigit():
+        raise DwbenchError(f"synthetic profile {short!r}: the version after {VERSION_SEP!r} must be a number")
+    return base, int(version)
+
+
 def canonical_profile(name: str) -> str:
-    """``"synthetic:sb-like"`` or ``"sb-like"`` -> ``"sb-like"``; unknown names raise :class:`DwbenchError`."""
+    """A profile name -> its versioned name: ``"synthetic:sb-like"`` or ``"sb-like"`` -> the newest version
+    (``"sb-like@2"``); ``"sb-like@1"`` stays itself. Unknown names raise :class:`DwbenchError`."""
     short = name[len(PREFIX):] if name.startswith(PREFIX) else name
-    if short not in _profiles():
+    profiles = _profiles()
+    base, version = _split_version(short)
+    if version is None:
+        versions = sorted(int(k.partition(VERSION_SEP)[2]) for k in profiles
+                          if k.partition(VERSION_SEP)[0] == base)
+        if versions:
+            short = f"{base}{VERSION_SEP}{versions[-1]}"
+    if short not in profiles:
         raise DwbenchError(f"unknown synthetic profile {name!r} (known: {', '.join(list_profiles())})")
     return short
 
 
 def list_profiles() -> list[str]:
-    """Names of the synthetic profiles (without the ``synthetic:`` prefix), sorted."""
-    return sorted(_profiles())
+    """Names of the synthetic profiles (without the ``synthetic:`` prefix), sorted: each bare name (its newest
+    version) and every versioned name (``sb-like``, ``sb-like@1``, ``sb-like@2``, ...)."""
+    names = set(_profiles())
+    return sorted(names | {k.partition(VERSION_SEP)[0] for k in names})
+
+
+def profile_version(name: str) -> int:
+    """The version of profile ``name`` (the newest for a bare name)."""
+    return int(canonical_profile(name).partition(VERSION_SEP)[2])
 
 
 def profile_params(name: str) -> dict:
@@ -66,8 +93,13 @@ def profile_params(name: str) -> dict:
 
 def sequence_seed(profile: str, seed: int, key: str) -> np.random.SeedSequence:
     """The seed sequence of one sequence's noise: a hash of ``(profile, seed, key)`` and nothing else, so that
-    a sequence gets the same noise whatever else is prepared with it."""
-    text = f"dwbench-synthetic\0{canonical_profile(profile)}\0{int(seed)}\0{key}"
+    a sequence gets the same noise whatever else is prepared with it.
+
+    Version 1 hashes the bare profile name (as it did when it was the only version), later versions their
+    versioned name, so ``sb-like@1`` reproduces the stores written before versions existed."""
+    name = canonical_profile(profile)
+    base, version = _split_version(name)
+    text = f"dwbench-synthetic\0{base if version == 1 else name}\0{int(seed)}\0{key}"
     return np.random.SeedSequence(int.from_bytes(hashlib.sha256(text.encode()).digest()[:16], "little"))
 
 
@@ -188,18 +220,23 @@ def _occlusion(gt_keypoints, cameras, gt3d, capsules) -> np.ndarray:
 
 
 def simulate(gt_keypoints: np.ndarray, cameras: list[Camera], params: dict, rng_seed: np.random.SeedSequence,
-             *, fps: float, action: str | None = None, gt3d: np.ndarray | None = None) -> Detections:
+             *, fps: float, action: str | None = None, gt3d: np.ndarray | None = None,
+             error_seed: np.random.SeedSequence | None = None) -> Detections:
     """Run a synthetic detector with explicit parameters.
 
     Args:
         gt_keypoints: (V, T, J, 2) px, GT joints projected through each camera (distorted image coordinates),
             h36m17 order.
         cameras: the V cameras (used with ``gt3d`` for self-occlusion).
-        params: a profile's parameters (:func:`profile_params`).
+        params: a profile's parameters (:func:`profile_params`); ``model: 2`` selects the version-2 detector
+            (:func:`_simulate_v2`), no ``model`` key the version-1 one.
         rng_seed: the sequence's seed (:func:`sequence_seed`).
         fps: frame rate, Hz (time constants and rates are in ms and events/s).
         action: canonical action; scales the gross-failure rates by ``action_gross_factor``.
         gt3d: optional (T, J, 3) mm world frame; without it occlusion is approximated from 2D overlap.
+        error_seed: version 2 only: draw the errors (ordinary error, swaps, outliers) from this seed instead
+            of ``rng_seed``'s, keeping every draw of the heatmap's shape (for the test that the confidence does
+            not depend on the errors).
     """
     gt = np.asarray(gt_keypoints, dtype=np.float64)
     if gt.ndim != 4 or gt.shape[-1] != 2:
@@ -216,7 +253,18 @@ def simulate(gt_keypoints: np.ndarray, cameras: list[Camera], params: dict, rng_
         raise DwbenchError("gt_keypoints has NaN or inf values")
     if not (np.isfinite(fps) and fps > 0):
         raise DwbenchError(f"fps must be positive, got {fps}")
-    names = sk.names
+    if int(params.get("model", 1)) == 2:
+        return _simulate_v2(gt, cameras, params, rng_seed, fps=fps, action=action, gt3d=gt3d,
+                            error_seed=error_seed)
+    return _simulate_v1(gt, cameras, params, rng_seed, fps=fps, action=action, gt3d=gt3d)
+
+
+def _simulate_v1(gt, cameras, params, rng_seed, *, fps, action, gt3d) -> Detections:
+    """Version 1 (``sb-like@1``, ``cpn-like@1``), kept bit for bit so that stores and numbers written with it
+    stay reproducible. Its confidence is computed from the sampled error and its second heatmap mode sits at
+    the true joint as strongly as the keypoint's: both are why version 2 exists (see the module doc)."""
+    V, T, J, _ = gt.shape
+    names = skeleton("h36m17").names
     idx = lambda n: _joint_index(names, n)  # noqa: E731
     r_ord, r_swap, r_out, r_conf = (np.random.default_rng(s) for s in rng_seed.spawn(4))
     frames_per_ms = fps / 1000.0
@@ -299,6 +347,236 @@ def simulate(gt_keypoints: np.ndarray, cameras: list[Camera], params: dict, rng_
                       outlier=outlier, occlusion=occ, box_px=box)
 
 
+# -- version 2: the detector's answer is its heatmap ---------------------------------------------
+
+class FrameDraws:
+    """Random draws of one sequence laid out frame by frame.
+
+    The draws of frame t come from a generator seeded by ``(sequence seed, stream, t // CHUNK)`` and have a
+    fixed shape per chunk, so frame t gets the same numbers whatever the clip's length (``--max-frames``), and
+    every filter applied along time is causal, so nothing after frame t reaches it.
+    """
+
+    CHUNK = 256
+
+    def __init__(self, seed: np.random.SeedSequence):
+        self.seed = seed
+        self._stream = 0
+
+    def _rng(self, stream: int, chunk: int) -> np.random.Generator:
+        ss = np.random.SeedSequence(self.seed.entropy, spawn_key=tuple(self.seed.spawn_key) + (stream, chunk))
+        return np.random.default_rng(ss)
+
+    def per_frame(self, draw, lead: tuple, T: int, trail: tuple = ()) -> np.ndarray:
+        """``draw(rng, shape)`` laid out as ``lead + (T,) + trail``, one generator per chunk of frames."""
+        s, self._stream = self._stream, self._stream + 1
+        n = max(-(-T // self.CHUNK), 1)
+        parts = [draw(self._rng(s, c), tuple(lead) + (self.CHUNK,) + tuple(trail)) for c in range(n)]
+        out = np.concatenate(parts, axis=len(lead))
+        return out[(slice(None),) * len(lead) + (slice(0, T),)]
+
+    def once(self, draw, shape: tuple) -> np.ndarray:
+        """A draw that does not depend on time (e.g. the stationary start of an AR(1) process)."""
+        s, self._stream = self._stream, self._stream + 1
+        return draw(self._rng(s, 2 ** 31), tuple(shape))
+
+    def normal(self, lead: tuple, T: int, trail: tuple = ()) -> np.ndarray:
+        return self.per_frame(lambda r, sh: r.standard_normal(sh), lead, T, trail)
+
+    def uniform(self, lead: tuple, T: int, trail: tuple = (), lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
+        return self.per_frame(lambda r, sh: r.uniform(lo, hi, sh), lead, T, trail)
+
+
+def causal_mixed_noise(draws: FrameDraws, lead: tuple, T: int, trail: tuple, n_per_tau: float,
+                       correlated_fraction: float) -> np.ndarray:
+    """Unit-variance noise ``lead + (T,) + trail`` whose ``correlated_fraction`` of the variance is a stationary
+    AR(1) process of time constant ``n_per_tau`` frames and the rest white; causal and length-independent."""
+    rho = float(np.clip(correlated_fraction, 0.0, 1.0))
+    phi = float(np.exp(-1.0 / max(n_per_tau, 1e-9)))
+    axis = len(lead)
+    x = draws.normal(lead, T, trail)
+    zi = phi * draws.once(lambda r, sh: r.standard_normal(sh), tuple(lead) + (1,) + tuple(trail))
+    y, _ = lfilter([np.sqrt(1.0 - phi * phi)], [1.0, -phi], x, axis=axis, zi=zi)
+    return np.sqrt(rho) * y + np.sqrt(1.0 - rho) * draws.normal(lead, T, trail)
+
+
+def causal_events(draws: FrameDraws, hazard: np.ndarray, mean_frames: float,
+                  min_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`draw_events` with frame-wise draws: ``hazard`` (*, T) -> ``active`` (*, T) bool and ``start``
+    (*, T) int (the frame where the covering event began, -1 outside events)."""
+    hazard = np.asarray(hazard, dtype=np.float64)
+    lead, T = hazard.shape[:-1], hazard.shape[-1]
+    starts = draws.uniform(lead, T) < hazard
+    extra = max(mean_frames - min_frames, 0.0)
+    if extra > 0:
+        dur = min_frames + draws.per_frame(lambda r, sh: r.geometric(1.0 / (1.0 + extra), sh), lead, T) - 1
+    else:
+        dur = np.full(hazard.shape, min_frames)
+    t = np.arange(T)
+    end = np.maximum.accumulate(np.where(starts, t + dur, 0), axis=-1)
+    active = end > t
+    start = np.maximum.accumulate(np.where(starts, t, -1), axis=-1)
+    return active, np.where(active, start, -1)
+
+
+def image_speed(gt: np.ndarray, box: np.ndarray, fps: float) -> np.ndarray:
+    """Speed of each joint in the image, boxes per second: ``gt`` (V, T, J, 2) px, ``box`` (V, T) px ->
+    (V, T, J). A backward difference (frame 0 takes frame 1's), so it is causal like the rest."""
+    d = np.zeros(gt.shape[:-1])
+    if gt.shape[1] > 1:
+        d[:, 1:] = np.linalg.norm(np.diff(gt, axis=1), axis=-1)
+        d[:, 0] = d[:, 1]
+    return d * fps / box[..., None]
+
+
+def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed=None) -> Detections:
+    """Version 2: every part of the heatmap follows from causes a detector can see; the errors do not reach it.
+
+    * Causes, per view, frame and joint: self-occlusion, the closeness of the confusable limb (``proximity``),
+      the joint's image speed (motion blur, boxes/s), the joint, the box size (through the px scale) and the
+      action (through the gross-failure rates).
+    * Errors: ordinary error as in version 1 (its sigma also grows with blur); swaps (more likely while the
+      limbs are close) put the main mode on the other limb; outliers (more likely while occluded) put it far
+      from the joint.
+    * The main mode's amplitude (what the decoded peak, the confidence, will be) is a noisy logistic function
+      of the causes alone, its width grows as it falls. The *rival* mode of a swap-unit joint sits at the other
+      hypothesis (the partner limb; the true joint during a swap) with ``rival_ratio`` x proximity x a uniform
+      draw of the main amplitude, identically distributed whether or not a swap happens; during an outlier the
+      second mode sits at the true joint with a ratio drawn from ``outlier_ratio``. Both ratios are < 1, so a
+      weaker mode at the true joint is the detector's hesitation, not the answer.
+
+    The keypoints and confidences returned here are the main modes' centres and amplitudes; the detector's
+    answer, the decode of its rendered heatmap, is :func:`read_out` (the prepare pipeline applies it).
+    """
+    V, T, J, _ = gt.shape
+    names = skeleton("h36m17").names
+    idx = lambda n: _joint_index(names, n)  # noqa: E731
+    # children by spawn key, not SeedSequence.spawn (which counts calls: a reused seed would drift)
+    child = lambda ss, i: np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + (i,))  # noqa: E731
+    error_draws = FrameDraws(child(error_seed if error_seed is not None else rng_seed, 0))
+    shape_draws = FrameDraws(child(rng_seed, 1))
+    n_tau = float(params["tau_ms"]) * fps / 1000.0
+    frames_per_ms = fps / 1000.0
+    gross = float(params.get("action_gross_factor", {}).get(action, 1.0)) if action else 1.0
+
+    box = box_size_px(gt)                                                      # (V, T)
+    capsules = [(idx(a), idx(b), float(r)) for a, b, r in params["capsules"]]
+    occ = _occlusion(gt, cameras, gt3d, capsules)                              # (V, T, J)
+    speed = image_speed(gt, box, fps)                                          # (V, T, J) boxes/s
+    blur = np.minimum(speed / float(params["blur_box_per_s"]), 3.0)            # (V, T, J), 1 = noticeable blur
+    joint_scale = np.array([float(params["joint_scale"][n]) for n in names])
+    nominal = float(params["sigma_box"]) * box[..., None]                      # (V, T, 1) px
+    sigma = nominal * joint_scale * (1.0 + float(params["occlusion_gain"]) * occ) \
+        * (1.0 + float(params["blur_gain"]) * blur)
+    ordinary = sigma[..., None] * causal_mixed_noise(error_draws, (V,), T, (J, 2), n_tau,
+                                                     params["correlated_fraction"])
+
+    sw = params["swaps"]
+    swapped = np.zeros((V, T, J), dtype=bool)
+    partner = np.arange(J)
+    proximity = np.zeros((V, T, J))
+    for pairs in sw["units"].values():
+        pairs = [(idx(a), idx(b)) for a, b in pairs]
+        ra, la = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+        partner[ra], partner[la] = la, ra
+        d = np.linalg.norm(gt[:, :, ra] - gt[:, :, la], axis=-1).mean(-1) / box   # (V, T) in boxes
+        w = np.exp(-0.5 * (d / float(sw["proximity_box"])) ** 2)
+        proximity[:, :, ra] = proximity[:, :, la] = w[..., None]
+        haz = np.clip(float(sw["rate_per_s"]) * gross / fps * (float(sw["proximity_floor"]) + w), 0.0, 0.5)
+        active, _ = causal_events(error_draws, haz, float(sw["mean_duration_ms"]) * frames_per_ms,
+                                  int(sw["min_frames"]))
+        swapped[:, :, ra] |= active[..., None]
+        swapped[:, :, la] |= active[..., None]
+    own = gt + ordinary
+    other = gt[:, :, partner] + ordinary                                       # the other limb, same error
+    main = np.where(swapped[..., None], other, own)
+
+    ol = params["outliers"]
+    outlier = np.zeros((V, T, J), dtype=bool)
+    oj = np.array([idx(n) for n in ol["joints"]], dtype=int)
+    out_ratio = np.zeros((V, T, J))
+    if len(oj):
+        haz = np.clip(float(ol["rate_per_s"]) * gross / fps
+                      * (1.0 + float(ol["occlusion_weight"]) * np.moveaxis(occ[:, :, oj], -1, 0)), 0.0, 0.5)
+        active, start = causal_events(error_draws, haz, float(ol["mean_duration_ms"]) * frames_per_ms,
+                                      int(ol["min_frames"]))                   # (Jo, V, T)
+        lo, hi = ol["distance_box"]
+        dist = error_draws.uniform(haz.shape[:-1], T, lo=float(lo), hi=float(hi))
+        ang = error_draws.uniform(haz.shape[:-1], T, hi=2 * np.pi)
+        rlo, rhi = params["modes"]["outlier_ratio"]
+        ratio = error_draws.uniform(haz.shape[:-1], T, lo=float(rlo), hi=float(rhi))
+        s = np.maximum(start, 0)
+        dist, ang, ratio = (np.take_along_axis(a, s, -1) for a in (dist, ang, ratio))   # one draw per event
+        offset = np.stack([np.cos(ang), np.sin(ang)], -1) * (dist * box)[..., None]
+        offset = np.where(active[..., None], offset, 0.0)                               # (Jo, V, T, 2)
+        outlier[:, :, oj] = np.moveaxis(active, 0, -1)
+        out_ratio[:, :, oj] = np.moveaxis(np.where(active, ratio, 0.0), 0, -1)
+        main[:, :, oj] += np.moveaxis(offset, 0, 2)
+
+    # The heatmap's shape: causes and noise of its own only (shape_draws), never the errors above.
+    pk = params["peak"]
+    logit = (float(pk["bias"]) - float(pk["occlusion_slope"]) * occ - float(pk["proximity_slope"]) * proximity
+             - float(pk["blur_slope"]) * blur - float(pk["joint_slope"]) * (joint_scale - 1.0)
+             + float(pk["noise"]) * causal_mixed_noise(shape_draws, (V,), T, (J,), n_tau, 0.5))
+    md = params["modes"]
+    rival = float(md["rival_ratio"]) * proximity * shape_draws.uniform((V,), T, (J,), lo=0.5, hi=1.5)
+    rival = np.where(partner == np.arange(J), 0.0, np.minimum(rival, float(md["max_ratio"])))
+    # a close rival adds to the main peak: scaled so that the two together stay <= 1 (the peak is the
+    # confidence); this depends on the rival's strength, a cause, not on whether a swap happened
+    amp = (float(pk["floor"]) + (1.0 - float(pk["floor"])) * _sigmoid(logit)) / (1.0 + rival)
+    second = np.where(swapped[..., None], own, other)
+    ratio2 = np.where(outlier, out_ratio, rival)
+    second = np.where(outlier[..., None], own, second)
+    # An outlier's peak stands alone (its second mode, the true joint, is far away), where otherwise the close
+    # rival adds ~ rival x overlap to it: the outlier's main mode gets that share back, so that the peak (the
+    # confidence) is the same whether or not an outlier happened. The overlap at the main centre is
+    # exp(-d^2 / (2 s2^2)) for limbs d apart; with the rival's width s2 = second_sigma_scale x size/32 px of a
+    # 1.25-box crop of `size` px, that is proximity ** kappa whatever the heatmap size.
+    s2_box = float(md["second_sigma_scale"]) * CROP_PADDING / 32.0
+    kappa = (float(sw["proximity_box"]) / s2_box) ** 2
+    amp = np.where(outlier, amp * (1.0 + rival * proximity ** kappa), amp)
+
+    modes = np.zeros((V, T, J, 2, 4))
+    modes[..., 0, :2] = main
+    modes[..., 0, 2] = 1.0 + float(md["width_gain"]) * (1.0 - amp)
+    modes[..., 0, 3] = amp
+    modes[..., 1, :2] = np.where(ratio2[..., None] > 0, second, main)
+    modes[..., 1, 2] = float(md["second_sigma_scale"])
+    modes[..., 1, 3] = ratio2 * amp
+    return Detections(keypoints=main, confidence=amp, modes=modes, ordinary=ordinary, swapped=swapped,
+                      outlier=outlier, occlusion=occ, box_px=box)
+
+
+def read_out(modes: np.ndarray, affine: np.ndarray, size: int, sigma: float,
+             truncate: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The detector's answer: render its heatmaps as a store hands them out and decode them.
+
+    A top-down detector sees only its crop, so mode centres are first clamped into the heatmap; the heatmap is
+    rendered exactly as a store returns it (float32 render, float16 rounding) and decoded with the windowed
+    soft-argmax that DenseWarper uses (:func:`dwbench.data.heatmaps.soft_argmax_windowed`); its peak is the
+    confidence, as SimpleBaseline's maxval is in the official AdaFuse and DenseWarper code.
+
+    Args:
+        modes: (V, T, J, 2, 4) ``[x_px, y_px, sigma_scale, amp]`` in the original image.
+        affine: (V, T, 2, 3) image px -> heatmap px of each crop.
+        size: heatmap side px; sigma: base sigma heatmap px; truncate: the store's mode window (sigmas).
+
+    Returns:
+        keypoints (V, T, J, 2) float32 image px, confidence (V, T, J) float32, and the heatmap parameters
+        (V, T, J, 2, 4) float32 heatmap px that render the decoded heatmaps.
+    """
+    from ..geometry.camera import apply_affine, invert_affine
+    from .heatmaps import decode_store_heatmaps, heatmap_params
+
+    params = heatmap_params(modes, affine, sigma)
+    params[..., :2] = np.clip(params[..., :2], 0.0, size - 1.0)
+    coords, peak = decode_store_heatmaps(params, size, truncate)               # (V, T, J, 2) heatmap px
+    V, T, J = coords.shape[:3]
+    inv = invert_affine(np.asarray(affine, dtype=np.float64))
+    uv = apply_affine(inv, coords.astype(np.float64))
+    return uv.astype(np.float32), peak.astype(np.float32), params
+
+
 def action_of_key(key: str) -> str | None:
     """The canonical action of a sequence key ``"S9/Greeting_1"`` (None when it names no Human3.6M action)."""
     try:
@@ -324,11 +602,14 @@ def synthesize(gt_keypoints: np.ndarray, cameras: list[Camera], profile: str, *,
     Returns:
         :class:`Source2D` with keypoints (V, T, J, 2) float32 px, confidence (V, T, J) float32 in [0, 1],
         modes (V, T, J, 2, 4) float32 ``[x_px, y_px, sigma_scale, amplitude]`` and
-        ``attrs = {"profile": ..., "seed": ...}``.
+        ``attrs = {"profile": "synthetic:sb-like@2", "seed": ..., "version": 2}``. From version 2 on,
+        ``answer_is_heatmap`` is set: the keypoints and confidences here are the modes' centres and amplitudes
+        until the crop is known, and the prepare pipeline replaces them by :func:`read_out`.
     """
     name = canonical_profile(profile)
-    det = simulate(gt_keypoints, cameras, profile_params(name), sequence_seed(name, seed, key), fps=fps,
+    params = profile_params(name)
+    det = simulate(gt_keypoints, cameras, params, sequence_seed(name, seed, key), fps=fps,
                    action=action or action_of_key(key), gt3d=gt3d)
     return Source2D(keypoints=det.keypoints.astype(np.float32), confidence=det.confidence.astype(np.float32),
-                    modes=det.modes.astype(np.float32),
-                    attrs={"profile": PREFIX + name, "seed": int(seed)})
+                    modes=det.modes.astype(np.float32), answer_is_heatmap=int(params.get("model", 1)) >= 2,
+                    attrs={"profile": PREFIX + name, "seed": int(seed), "version": profile_version(name)})

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..data.heatmaps import default_sigma, gt_modes, heatmap_params, render_heatmaps
+from ..data.heatmaps import default_sigma, gt_modes, heatmap_params, render_heatmaps, soft_argmax_windowed
 from ..data.store import open_store
 from ..errors import DwbenchError
 from ..geometry.camera import apply_affine, invert_affine, project, undistort_points
@@ -46,7 +46,7 @@ from . import register
 from .adafuse_net import (MAXV_THRESHOLD, ViewWeightNet, consistency_features, count_parameters, fuse_heatmaps,
                           normalise_heatmaps, parse_widths, weightnet_macs)
 from .base import Method
-from .densewarper.decode import joint_2d_smooth_loss, soft_argmax_windowed
+from .densewarper.decode import joint_2d_smooth_loss
 from .densewarper.fusion import epipolar_max, heatmap_cameras
 from .interpolate import _joint_parents, interpolate_keyframes
 from .mcc_net import keyframe_windows, mcc_interpolate, query_positions

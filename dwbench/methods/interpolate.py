@@ -129,9 +129,10 @@ def interpolate_keyframes(key_frames: np.ndarray, key_poses: np.ndarray, frames:
     raise DwbenchError(f"unknown interpolation mode {mode!r} (known: linear, slerp)")
 
 
-def keyframe_poses(seq, source: str, schedule) -> tuple[np.ndarray, np.ndarray]:
+def keyframe_poses(seq, source: str, schedule, weighted: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Triangulate every synchronised group of captures: ``(key_frames (K,) int, key_poses (K, J, 3) mm world)``.
 
+    ``weighted``: confidence-weighted DLT (else every captured view counts 1, the paper's "Algebraic").
     Dropped views count as weight 0; a keyframe whose every capture was dropped is absent.
     """
     kp, cf = seq.keypoints(source)
@@ -145,7 +146,7 @@ def keyframe_poses(seq, source: str, schedule) -> tuple[np.ndarray, np.ndarray]:
     uv[caps["view"], row], conf[caps["view"], row] = uv_cap, cf_cap
     key_frames = np.zeros(groups.size, dtype=np.int64)
     key_frames[row] = caps["frame"]
-    return key_frames, triangulate_views(seq.cameras, uv, conf)
+    return key_frames, triangulate_views(seq.cameras, uv, conf, weighted)
 
 
 def _joint_parents(seq, n_joints: int) -> np.ndarray:
@@ -164,11 +165,21 @@ def _joint_parents(seq, n_joints: int) -> np.ndarray:
 class _Interpolate(Method):
     inputs = ("sync",)
     mode = "linear"
+    defaults = {"weighted": True}
+    #: the interpolation's name in the label
+    interp_label = "Lerp"
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        if not isinstance(self.options["weighted"], bool):
+            raise DwbenchError(f"{self.name}: weighted must be true or false, got {self.options['weighted']!r}")
+        # the label states the keyframes' weighting, like triangulate's ("Algebraic" = unweighted DLT)
+        self.label = f"{'Triangulate (weighted)' if self.options['weighted'] else 'Algebraic'}+{self.interp_label}"
 
     def predict(self, seq, source: str, schedule) -> np.ndarray:
         if schedule.kind != "sync":
             raise DwbenchError(f"{self.name} needs a sync schedule, got {schedule.kind!r}")
-        key_frames, key_poses = keyframe_poses(seq, source, schedule)
+        key_frames, key_poses = keyframe_poses(seq, source, schedule, self.options["weighted"])
         parents = _joint_parents(seq, key_poses.shape[1]) if self.mode == "slerp" else None
         return interpolate_keyframes(key_frames, key_poses, schedule.output_frames, self.mode, parents)
 
@@ -177,13 +188,15 @@ class _Interpolate(Method):
 class InterpLinear(_Interpolate):
     """Triangulated synchronised keyframes, joints interpolated linearly in between."""
 
-    label = "Triangulate+Lerp"
+    label = "Triangulate (weighted)+Lerp"
     mode = "linear"
+    interp_label = "Lerp"
 
 
 @register("interp-slerp")
 class InterpSlerp(_Interpolate):
     """Triangulated synchronised keyframes, bone directions interpolated by SLERP in between."""
 
-    label = "Triangulate+SLERP"
+    label = "Triangulate (weighted)+SLERP"
     mode = "slerp"
+    interp_label = "SLERP"

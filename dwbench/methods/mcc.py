@@ -74,7 +74,7 @@ def _int_option(options: dict, key: str, minimum: int = 1) -> int:
 class InterpMCC(Method):
     """Triangulated synchronised keyframes, filled by a learned residual on linear interpolation."""
 
-    label = "MCC-style (reconstructed)"
+    label = "MCC-style (reconstructed, weighted keyframes)"
     learned = True
     inputs = ("sync",)
     defaults: dict[str, Any] = {}

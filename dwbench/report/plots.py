@@ -52,6 +52,20 @@ def _run_label(r: Run) -> str:
     return f"{' '.join(parts)} [{source_title(r.source)[5:]}]"
 
 
+def _unique_run_labels(runs: list[Run]) -> list[str]:
+    """:func:`_run_label` of each run, with the run folder appended where two runs would read alike."""
+    labels = [_run_label(r) for r in runs]
+    return [f"{lab} ({r.name})" if labels.count(lab) > 1 else lab for lab, r in zip(labels, runs)]
+
+
+def _add_point(series: dict, name: str, x: float, y: float, run: Run) -> None:
+    """Add (x, y) to the series ``name``; a second run at the same x is another series (named by its run),
+    never a vertical jump inside one line."""
+    if any(px == x for px, _ in series.get(name, [])):
+        name = f"{name} ({run.name})"
+    series.setdefault(name, []).append((x, y))
+
+
 def plot_per_action(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
     """Grouped bars: one group per action (paper order) plus Avg, one bar per run. Returns the files."""
     plt = _plt()
@@ -63,10 +77,9 @@ def plot_per_action(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[P
     width = 0.8 / max(len(runs), 1)
     fig, ax = plt.subplots(figsize=(max(8.0, 0.7 * len(labels) * max(1, len(runs) / 3)), 4.2))
     x = np.arange(len(labels))
-    for i, r in enumerate(runs):
+    for i, (r, lab) in enumerate(zip(runs, _unique_run_labels(runs))):
         vals = [r.value(mkey, a) for a in names] + [r.value(mkey)]
-        ax.bar(x - 0.4 + width * (i + 0.5), [np.nan if v is None else v for v in vals], width,
-               label=_run_label(r))
+        ax.bar(x - 0.4 + width * (i + 0.5), [np.nan if v is None else v for v in vals], width, label=lab)
     ax.set_xticks(x, labels, rotation=45, ha="right")
     ax.set_ylabel(mtitle)
     ax.set_title(f"{mtitle} per action")
@@ -98,7 +111,7 @@ def plot_vs_interval(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[
         v = r.value(mkey)
         if r.get("window") is None and r.get("interval") is not None and v is not None:
             name = f"{r.label} {r.input_type} [{source_title(r.source)[5:]}]"
-            series.setdefault(name, []).append((r.frame_ms * int(r.get("interval")), v))
+            _add_point(series, name, r.frame_ms * int(r.get("interval")), v, r)
     return _line_plot(series, "interval between captures (ms)", mtitle, f"{mtitle} vs interval", out)
 
 
@@ -111,7 +124,7 @@ def plot_vs_window(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Pa
         if v is not None and (r.get("window") is not None or
                               (r.input_type.lower() == "sparse" and r.get("interval") == 1)):
             name = f"{r.label} [{source_title(r.source)[5:]}]"
-            series.setdefault(name, []).append((float(r.get("window") or r.n_views), v))
+            _add_point(series, name, float(r.get("window") or r.n_views), v, r)
     return _line_plot(series, "non-uniform window x (frames)", mtitle, f"{mtitle} vs window", out)
 
 

@@ -69,7 +69,9 @@ class Run:
 
     @property
     def source(self) -> str:
-        return source_key(str(self.metrics.get("source") or "unknown"))
+        """The 2D source's key; for a synthetic detector its versioned profile (``synthetic:sb-like@2``), so
+        that runs of different profile versions never share a section."""
+        return source_key(str(self.metrics.get("source_profile") or self.metrics.get("source") or "unknown"))
 
     @property
     def frame_ms(self) -> float:
@@ -129,11 +131,25 @@ def source_key(source: str) -> str:
 
 
 def source_title(source: str) -> str:
-    """Section title of a 2D source: ``gt`` -> ``2D = GT``, ``synthetic:sb-like`` -> ``2D = synthetic (sb-like)``."""
+    """Section title of a 2D source: ``gt`` -> ``2D = GT``, ``synthetic:sb-like@2`` ->
+    ``2D = synthetic (sb-like@2)``."""
     s = source_key(source)
     if s.startswith("synthetic:"):
         return f"2D = synthetic ({s.split(':', 1)[1]})"
     return f"2D = {_SOURCE_TITLES.get(s, s)}"
+
+
+#: The real detector a synthetic profile stands in for: its paper rows go beside the profile's runs.
+_STANDS_IN_FOR = {"sb-like": "sb", "cpn-like": "cpn"}
+
+
+def paper_source_of(source: str) -> str:
+    """The paper's source whose rows go into a section: itself, or for ``synthetic:sb-like[@N]`` the real
+    SimpleBaseline rows (``sb``), for ``synthetic:cpn-like[@N]`` the CPN rows."""
+    s = source_key(source)
+    if s.startswith("synthetic:"):
+        return _STANDS_IN_FOR.get(s.split(":", 1)[1].split("@")[0], s)
+    return s
 
 
 def _source_order(sources: list[str]) -> list[str]:
@@ -260,6 +276,16 @@ def _paper_entries(table: str, dataset: str | None, metric: str | None) -> list[
             and e.get("dataset") == family and (metric is None or e.get("metric") == metric)]
 
 
+def _paper_key(run: Run) -> str | None:
+    """The paper method a run is compared with: its label's (``Algebraic``, ``Adafuse``), or for DenseWarper
+    rows, whose labels carry their variant (``DenseWarper (fusion only)``), DenseWarper's: the tables match
+    the ablation, interval and window themselves."""
+    direct = paper_method(run.label)
+    if direct is None and run.get("method") == "densewarper":
+        return paper_method(run.label.split(" (")[0])
+    return direct
+
+
 def _main_protocol(run: Run) -> bool:
     """Whether a run is under the paper's main-table protocol (interval 1, uniform, nothing ablated), the
     only runs that may be compared with the paper's main-table rows."""
@@ -295,7 +321,7 @@ def _per_action(runs, metric, mkey, paper):
         cells = {"method": r.label, "input_type": r.input_type, "avg": r.value(mkey)}
         cells.update({a: r.value(mkey, a) for a in names + extra})
         rows.append((r.source, Row(cells, runs={c.key: r.name for c in cols}, meta=_meta(r),
-                                   match=(paper_method(r.label), r.input_type.lower()) if _main_protocol(r)
+                                   match=(_paper_key(r), r.input_type.lower()) if _main_protocol(r)
                                    else None)))
     prow = []
     if paper:
@@ -347,7 +373,7 @@ def _by_key(runs, entries, mkey, run_col, entry_col):
         label = r.label if ablation == "full" else f"{r.label} [{ablation}]"
         key = (r.source, label, r.input_type)
         row = rows.setdefault(key, Row({"method": label, "input_type": r.input_type}, meta=_meta(r),
-                                       match=(paper_method(r.label), r.input_type.lower())
+                                       match=(_paper_key(r), r.input_type.lower())
                                        if ablation == "full" else None))
         col = run_col(r)
         if col in row.runs:
@@ -383,7 +409,7 @@ def _ablation(runs, metric, mkey, paper):
         fusion, warper = marks(r.get("ablation"), r.path / "metrics.json")
         rows.append((r.source, Row({"method": r.label, "fusion": fusion, "warper": warper, "avg": r.value(mkey)},
                                    runs={"avg": r.name}, meta=_meta(r),
-                                   match=(paper_method(r.label), r.get("ablation")))))
+                                   match=(_paper_key(r), r.get("ablation")))))
     prow = []
     for e in (_paper_entries("ablation", runs[0].get("dataset"), metric) if paper else []):
         fusion, warper = marks(e["ablation"], "paper_results.yaml")
@@ -430,7 +456,7 @@ def _3dhp(runs, metric, mkey, paper):
     rows = [(r.source, Row({"method": r.label, "input_type": r.input_type, "avg": r.value(mkey),
                             "pck150": r.value("pck150"), "auc": r.value("auc")},
                            runs={c.key: r.name for c in cols}, meta=_meta(r),
-                           match=(paper_method(r.label), r.input_type.lower()) if _main_protocol(r) else None))
+                           match=(_paper_key(r), r.input_type.lower()) if _main_protocol(r) else None))
             for r in runs]
     prow = [(e["source"], Row({"method": f"{e['method']} (paper)", "input_type": e["input_type"],
                                "avg": float(e["avg"])}, "paper", meta=_paper_meta(e),
@@ -463,8 +489,12 @@ def build_table(run_dirs, kind: str = "per-action", metric: str = "mpjpe", paper
     sources = _source_order([s for s, _ in rows])
     sections = []
     for s in sources:
-        ours = [row for src, row in rows if src == s]
-        theirs = [row for src, row in prows if src == s]
+        ours = _unique_labels([row for src, row in rows if src == s], runs)
+        theirs = [row for src, row in prows if src == paper_source_of(s)]
+        if paper_source_of(s) != s:   # a synthetic stand-in: say whose numbers these are
+            real = _SOURCE_TITLES.get(paper_source_of(s), paper_source_of(s))
+            theirs = [Row({**r.cells, "method": r.cells["method"].replace("(paper)", f"(paper, real {real})")},
+                          r.origin, dict(r.runs), dict(r.meta), r.match) for r in theirs]
         sections.append(Section(source_title(s), s, ours + theirs + _deltas(ours, theirs, cols, delta_keys)))
     if paper and delta_keys and len(delta_keys) == 1:
         # One number per row: the difference goes into a column; with several (interval, window) into rows.
@@ -479,7 +509,63 @@ def build_table(run_dirs, kind: str = "per-action", metric: str = "mpjpe", paper
                     d.target.runs["delta"] = d.target.runs[delta_keys[0]]
     dataset = runs[0].get("dataset") or "?"
     caption = f"{mtitle}, {kind} table; dataset {dataset}, split {runs[0].get('split') or '?'}"
+    notes = _notes(runs, mkey, kind)
+    if notes:
+        caption += ". " + " ".join(notes)
     return Table(kind, metric, caption, cols, sections)
+
+
+def _notes(runs: list[Run], mkey: str, kind: str) -> list[str]:
+    """What a reader must know to compare the rows: runs from different stores, or averages over another
+    number of actions than the paper's 15."""
+    notes = []
+    stores = sorted({str(r.get("store")) for r in runs if r.get("store")})
+    if len(stores) > 1:
+        notes.append(f"Note: the runs come from {len(stores)} different stores ({', '.join(stores)}).")
+    counts = sorted({len((r.get(mkey) or {}).get("per_action") or {}) for r in runs
+                     if isinstance(r.get(mkey), dict)} - {0})
+    if counts and counts != [len(actions())] and kind != "3dhp":
+        n = "/".join(str(c) for c in counts)
+        notes.append(f"Avg is over the {n} actions present, the paper's over {len(actions())}.")
+    return notes
+
+
+def _unique_labels(rows: list[Row], runs: list[Run]) -> list[Row]:
+    """Make the method labels of a section's rows unique: a label shared by several rows gets what tells them
+    apart (interval / window, then input type, then the store, then the run folder) appended, so that no two
+    rows of a table print alike."""
+    by_name = {r.name: r for r in runs}
+
+    def first_run(row: Row):
+        return by_name.get(next(iter(row.runs.values()), None))
+
+    def differs(group: list[Row], fn) -> bool:
+        return len({fn(r) for r in group}) == len(group)
+
+    keys = [
+        lambda row: (f"k={row.meta.get('interval')}" if row.meta.get("window") is None
+                     else f"window {row.meta.get('window')}"),
+        lambda row: str(row.cells.get("input_type")),
+        lambda row: Path(str((first_run(row).get("store") if first_run(row) else None) or "?")).name,
+        lambda row: str(next(iter(row.runs.values()), "?")),
+    ]
+    labels = [row.cells["method"] for row in rows]
+    for label in set(labels):
+        group = [row for row in rows if row.cells["method"] == label]
+        if len(group) < 2:
+            continue
+        extra = [[] for _ in group]
+        for fn in keys:
+            vals = [fn(r) for r in group]
+            if len(set(vals)) > 1:
+                for e, v in zip(extra, vals):
+                    e.append(v)
+            if differs(group, lambda r, _e=dict(zip(map(id, group), extra)): tuple(_e[id(r)])):
+                break
+        for row, e in zip(group, extra):
+            if e:
+                row.cells["method"] = f"{label} [{', '.join(e)}]"
+    return rows
 
 
 def _deltas(ours: list[Row], theirs: list[Row], cols: list[Column], keys: list[str]) -> list[Row]:

@@ -9,43 +9,8 @@ from __future__ import annotations
 
 import torch
 
+from ...data.heatmaps import OFFICIAL_SIZE
 from ...errors import DwbenchError
-
-OFFICIAL_SIZE = 96  # heatmap px of the official constants
-
-
-def soft_argmax_windowed(hm: torch.Tensor, temperature: float = 0.05, radius: float | None = None,
-                         min_peak: float = 0.01) -> tuple[torch.Tensor, torch.Tensor]:
-    """Windowed soft-argmax: softmax(hm / T) restricted to a disc around the hard argmax.
-
-    Args:
-        hm: (*, J, H, W) heatmaps (un-normalised).
-        temperature: T of the softmax (official 0.05).
-        radius: window radius in heatmap px (default 7.5 * W / 96, the official 15-px-wide window scaled).
-        min_peak: channels whose max is <= this decode to (0, 0) (official 0.01).
-
-    Returns:
-        coords (*, J, 2) as (x, y) heatmap px (pixel centres at integers), differentiable w.r.t. ``hm``;
-        maxval (*, J) the peak value.
-    """
-    if hm.dim() < 3:
-        raise DwbenchError(f"soft_argmax_windowed: hm must be (*, J, H, W), got {tuple(hm.shape)}")
-    H, W = hm.shape[-2:]
-    r = 7.5 * W / OFFICIAL_SIZE if radius is None else float(radius)
-    flat = hm.flatten(-2)
-    maxval, arg = flat.max(-1)
-    ys = torch.arange(H, dtype=hm.dtype, device=hm.device).repeat_interleave(W)
-    xs = torch.arange(W, dtype=hm.dtype, device=hm.device).repeat(H)
-    ay, ax = ys[arg], xs[arg]
-    window = (xs - ax[..., None]) ** 2 + (ys - ay[..., None]) ** 2 <= r * r
-    # softmax over all pixels times the window, renormalised == softmax over the window alone;
-    # subtracting the max keeps exp() finite at T = 0.05.
-    e = torch.exp((flat - maxval.detach()[..., None]) / temperature) * window
-    p = e / e.sum(-1, keepdim=True)
-    coords = torch.stack([(p * xs).sum(-1), (p * ys).sum(-1)], dim=-1)
-    coords = torch.where((maxval > min_peak)[..., None], coords, torch.zeros_like(coords))
-    return coords, maxval
-
 
 def invert_affine_torch(A: torch.Tensor) -> torch.Tensor:
     """Inverse of affines (*, 2, 3) -> (*, 2, 3) (torch twin of ``dwbench.geometry.camera.invert_affine``)."""

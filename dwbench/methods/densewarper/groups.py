@@ -138,9 +138,9 @@ def decode_targets(refined: torch.Tensor, groups: list[Group], affines: np.ndarr
         (N, J, 3) float32 world mm, one pose per (group, target) in order.
     """
     from ...geometry.triangulation import triangulate_cameras
-    from .decode import heatmap_to_image, soft_argmax_windowed
+    from ...data.heatmaps import soft_argmax_windowed
+    from .decode import heatmap_to_image
 
-    M = refined.shape[1]
     uv_rows, w_rows = [], []
     for b, g in enumerate(groups):
         hm = refined[b, :, g.targets]                                   # (M ranks, R, J, H, W)

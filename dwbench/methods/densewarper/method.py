@@ -93,7 +93,8 @@ class DenseWarper(Method):
 
     label = "DenseWarper"
     learned = True
-    inputs = ("sparse",)
+    # full: the Full references of the same pipeline (ablation none or fusion on every view at every frame)
+    inputs = ("sparse", "full")
     predicts_subset = True
     defaults: dict[str, Any] = {"ablation": "full", "grouping": "block", "stream": False, "fusion": "paper",
                                 "lam": 0.5, "weighted": False, "batch": 8}
@@ -109,12 +110,24 @@ class DenseWarper(Method):
         super().__init__(**options)
         self.stream = _bool(self.options["stream"])
         self.grouping = "sliding" if self.stream else self.options["grouping"]
-        if self.stream:  # its own row in the tables: same poses as sliding batches, and a latency
-            self.label = "DenseWarper (streaming)"
+        self.label = self.row_label()
         self._model: DenseWarperModel | None = None
         self._config: dict | None = None
         self._latency_ms: list[float] = []
         self._n_groups = 0
+
+    def row_label(self) -> str:
+        """The table label: what tells this run apart from other DenseWarper rows (ablation, fusion, weighting,
+        streaming). The checkpoint's own fusion is only known once it is loaded; ``describe`` records it."""
+        o = self.options
+        parts = {"none": ["replicated, no fusion"], "fusion": ["fusion only"], "full": []}[o["ablation"]]
+        if o["ablation"] != "none" and o["fusion"] != "paper":
+            parts.append(f"{o['fusion']} fusion")
+        if _bool(o["weighted"]):
+            parts.append("peak-weighted DLT")
+        if self.stream:  # its own row: same poses as sliding batches, and a latency
+            parts.append("streaming")
+        return "DenseWarper" + (f" ({', '.join(parts)})" if parts else "")
 
     # -- model --------------------------------------------------------------------------------
     def model_for(self, schedule, n_joints: int, heatmap_size: int) -> DenseWarperModel:
@@ -137,6 +150,8 @@ class DenseWarper(Method):
         """Poses (N, J, 3) world mm at ``schedule.output_frames`` (or at ``frames``, a subset of them: only the
         groups that output those frames are computed)."""
         wanted = np.asarray(schedule.output_frames if frames is None else frames, dtype=np.int64)
+        if schedule.kind == "full":
+            return self._full_reference(seq, source, wanted)
         groups = schedule_groups(schedule, self.grouping)
         # a frame output by several groups takes the last of them; in the sliding grouping the first M-1 captures
         # (before every view has captured once) come from the first block group instead
@@ -174,6 +189,34 @@ class DenseWarper(Method):
                 out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, _bool(self.options["weighted"])))
         self._n_groups += len(groups)
         return np.concatenate(out)
+
+    def _full_reference(self, seq, source, frames: np.ndarray) -> np.ndarray:
+        """The Full references: every view's own heatmap at every output frame through the same decoder and DLT
+        (``ablation=none``), or through the same epipolar fusion first (``ablation=fusion``: the fused map of
+        view v is the mean over the other views' slots of what the sparse pipeline computes, which for the
+        paper formula is its one map ``λ H_v + (1-λ)/M Σ_u max_line H_u`` of exact same-frame heatmaps)."""
+        ablation = self.options["ablation"]
+        if ablation == "full":
+            raise DwbenchError(f"{METHOD}: full input needs no warping; its references are --option ablation=none "
+                               f"(own heatmaps) or ablation=fusion (epipolar fusion of exact heatmaps)")
+        fusion = self.options["fusion"]
+        if fusion not in FUSIONS:
+            raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
+        M = seq.n_views
+        out = []
+        bs = int(self.options["batch"])
+        for i in range(0, len(frames), bs):
+            groups = [Group(np.full(M, int(f)), np.arange(M), np.array([0])) for f in frames[i:i + bs]]
+            inp = group_inputs(seq, source, groups, "none" if ablation == "none" else fusion,
+                               float(self.options["lam"]))
+            maps = inp.h
+            if ablation == "fusion":   # off-diagonal slots (the diagonal is the own heatmap)
+                diag = torch.diagonal(inp.fused, dim1=1, dim2=2).permute(0, 4, 1, 2, 3)
+                maps = (inp.fused.sum(2) - diag) / (M - 1)
+            out.append(decode_targets(maps.unsqueeze(2), groups, inp.affines, seq.cameras,
+                                      _bool(self.options["weighted"])))
+        self._n_groups += len(frames)
+        return np.concatenate(out) if out else np.zeros((0, len(seq.gt3d[0]), 3), np.float32)
 
     def _stream(self, seq, source, groups: list[Group], model) -> np.ndarray:
         """The sliding window capture by capture: one group, one forward, one pose per new capture.
@@ -316,7 +359,8 @@ class DenseWarperTask:
         return torch.cat(hs), torch.cat(fused), torch.cat(kps), torch.cat(ws)
 
     def loss(self, model: DenseWarperModel, batch) -> torch.Tensor:
-        from .decode import joint_2d_smooth_loss, soft_argmax_windowed
+        from ...data.heatmaps import soft_argmax_windowed
+        from .decode import joint_2d_smooth_loss
 
         h, fused, kp, w = batch
         refined = model(h, fused)
