@@ -31,6 +31,8 @@ tables:
     grid:
       - {method: [triangulate, adafuse, densewarper], input: [full, sparse], interval: 1, source: all}
       - {method: triangulate, weighted: false, input: [full, sparse], interval: 1, source: all}   # "Algebraic"
+      # DenseWarper's Full references: the same decoder and DLT (and fusion) on every view at every frame
+      - {method: densewarper, ablation: [none, fusion], input: full, interval: 1, source: all}
       - {method: [interp-linear, interp-slerp, interp-mcc, adafuse], input: sync, interval: 1, source: all}
   - name: interval
     metrics: [mpjpe]

@@ -166,10 +166,11 @@ def _split_cell(values: dict) -> tuple[dict, dict, dict]:
     return run, opts, train
 
 
-def _fits(cls, run: dict) -> str | None:
+def _fits(cls, run: dict, opts: dict) -> str | None:
     """Why a method cannot run a cell, or ``None``."""
-    if run["input"] not in cls.inputs:
-        return f"does not take --input {run['input']}"
+    why = cls.cannot_run(run["input"], opts)
+    if why:
+        return why
     if run["window"] is not None and run["input"] != "sparse":
         return "a window needs --input sparse"
     return None
@@ -217,12 +218,12 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
                     notes.append(f"skipped {method}: not in the method registry (available: {', '.join(sorted(registry))})")
                     continue
                 cls = METHODS[method]
-                why = _fits(cls, run)
+                why = _fits(cls, run, opts)
                 if why:
                     notes.append(f"skipped {method} input={run['input']} window={run['window']}: {why}")
                     continue
                 train_hash = None
-                if cls.learned:
+                if cls.needs_training(run["input"], opts):
                     t = {**_train_section(train_opts, method), **cell_train}
                     task = {"source": run["source"], "input": run["input"], "interval": run["interval"],
                             **{k: v for k, v in t.items() if k not in TRAIN_FIELDS}}

@@ -56,6 +56,16 @@ class Method:
         """What goes into ``metrics.json["model"]``: size and cost (``None`` where not applicable)."""
         return {"params": None, "flops_per_group": None, "latency_ms": None, "options": dict(self.options)}
 
+    @classmethod
+    def needs_training(cls, input: str, options: dict) -> bool:
+        """Whether a run with these options reads a trained checkpoint (a sweep then schedules a training)."""
+        return cls.learned
+
+    @classmethod
+    def cannot_run(cls, input: str, options: dict) -> str | None:
+        """Why this method cannot run under ``input`` with ``options`` (a sweep skips such cells), or None."""
+        return None if input in cls.inputs else f"does not take --input {input}"
+
     def input_type(self, input: str) -> str:
         """The paper's label of this method under ``input`` (``Full``, ``Sparse``, ``Interp``, ``Single``)."""
         return INPUT_TYPES.get(input, input)

@@ -47,7 +47,7 @@ def _run_label(r: Run) -> str:
         parts.append(f"k={r.get('interval')}")
     if r.get("window") is not None:
         parts.append(f"x={r.get('window')}")
-    if r.get("ablation") not in (None, "full"):
+    if r.get("ablation") not in (None, "full") and r.get("method") != "densewarper":  # DenseWarper's label names it
         parts.append(str(r.get("ablation")))
     return f"{' '.join(parts)} [{source_title(r.source)[5:]}]"
 

@@ -370,8 +370,8 @@ def _by_key(runs, entries, mkey, run_col, entry_col):
     rows: dict[tuple, Row] = {}
     for r in runs:
         ablation = r.get("ablation") or "full"  # no ablation field means nothing switched off
-        label = r.label if ablation == "full" else f"{r.label} [{ablation}]"
-        key = (r.source, label, r.input_type)
+        label = r.label  # a method's label names its ablation (``DenseWarper (fusion only)``)
+        key = (r.source, label, r.input_type, ablation)
         row = rows.setdefault(key, Row({"method": label, "input_type": r.input_type}, meta=_meta(r),
                                        match=(_paper_key(r), r.input_type.lower())
                                        if ablation == "full" else None))
@@ -395,6 +395,7 @@ def _ablation(runs, metric, mkey, paper):
     if not runs:
         raise DwbenchError("no run has an `ablation` (none / fusion / full) in its metrics.json")
     cols = [Column("method", "Method", kind="text", best=None),
+            Column("input_type", "Input type", kind="text", best=None),
             Column("fusion", "Spatial fusion", kind="text", best=None),
             Column("warper", "Warper", kind="text", best=None), Column("avg", METRICS[metric][1], digits=2,
                                                                        metric=metric)]
@@ -407,15 +408,18 @@ def _ablation(runs, metric, mkey, paper):
     rows = []
     for r in runs:
         fusion, warper = marks(r.get("ablation"), r.path / "metrics.json")
-        rows.append((r.source, Row({"method": r.label, "fusion": fusion, "warper": warper, "avg": r.value(mkey)},
+        rows.append((r.source, Row({"method": r.label, "input_type": r.input_type, "fusion": fusion,
+                                    "warper": warper, "avg": r.value(mkey)},
                                    runs={"avg": r.name}, meta=_meta(r),
-                                   match=(_paper_key(r), r.get("ablation")))))
+                                   match=(_paper_key(r), r.get("ablation"), r.input_type.lower()))))
     prow = []
     for e in (_paper_entries("ablation", runs[0].get("dataset"), metric) if paper else []):
         fusion, warper = marks(e["ablation"], "paper_results.yaml")
-        prow.append((e["source"], Row({"method": f"{e['method']} (paper)", "fusion": fusion, "warper": warper,
-                                       "avg": float(e["avg"])}, "paper", meta=_paper_meta(e),
-                                      match=(e["method"], e["ablation"]))))
+        label = f"{e['method']} (paper)" if e["ablation"] == "full" else f"{e['method']} (paper, {e['ablation']})"
+        prow.append((e["source"], Row({"method": label, "input_type": e.get("input_type", "Sparse"),
+                                       "fusion": fusion, "warper": warper, "avg": float(e["avg"])}, "paper",
+                                      meta=_paper_meta(e),
+                                      match=(e["method"], e["ablation"], e.get("input_type", "Sparse").lower()))))
     return cols, rows, prow, ["avg"]
 
 
@@ -493,7 +497,7 @@ def build_table(run_dirs, kind: str = "per-action", metric: str = "mpjpe", paper
         theirs = [row for src, row in prows if src == paper_source_of(s)]
         if paper_source_of(s) != s:   # a synthetic stand-in: say whose numbers these are
             real = _SOURCE_TITLES.get(paper_source_of(s), paper_source_of(s))
-            theirs = [Row({**r.cells, "method": r.cells["method"].replace("(paper)", f"(paper, real {real})")},
+            theirs = [Row({**r.cells, "method": r.cells["method"].replace("(paper", f"(paper, real {real}", 1)},
                           r.origin, dict(r.runs), dict(r.meta), r.match) for r in theirs]
         sections.append(Section(source_title(s), s, ours + theirs + _deltas(ours, theirs, cols, delta_keys)))
     if paper and delta_keys and len(delta_keys) == 1:
@@ -543,6 +547,8 @@ def _unique_labels(rows: list[Row], runs: list[Run]) -> list[Row]:
         return len({fn(r) for r in group}) == len(group)
 
     keys = [
+        # runs written before DenseWarper labels named their ablation
+        lambda row: "" if (row.meta.get("ablation") or "full") == "full" else str(row.meta.get("ablation")),
         lambda row: (f"k={row.meta.get('interval')}" if row.meta.get("window") is None
                      else f"window {row.meta.get('window')}"),
         lambda row: str(row.cells.get("input_type")),
@@ -563,6 +569,7 @@ def _unique_labels(rows: list[Row], runs: list[Run]) -> list[Row]:
             if differs(group, lambda r, _e=dict(zip(map(id, group), extra)): tuple(_e[id(r)])):
                 break
         for row, e in zip(group, extra):
+            e = [x for x in e if x]
             if e:
                 row.cells["method"] = f"{label} [{', '.join(e)}]"
     return rows

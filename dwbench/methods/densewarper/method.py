@@ -116,6 +116,17 @@ class DenseWarper(Method):
         self._latency_ms: list[float] = []
         self._n_groups = 0
 
+    @classmethod
+    def needs_training(cls, input: str, options: dict) -> bool:
+        """Only the Warper is learned: the ablations none / fusion and the Full references need no model."""
+        return input != "full" and (options.get("ablation") or "full") == "full"
+
+    @classmethod
+    def cannot_run(cls, input: str, options: dict) -> str | None:
+        if input == "full" and (options.get("ablation") or "full") == "full":
+            return "full input is for the Full references (ablation none or fusion): nothing to warp"
+        return super().cannot_run(input, options)
+
     def row_label(self) -> str:
         """The table label: what tells this run apart from other DenseWarper rows (ablation, fusion, weighting,
         streaming). The checkpoint's own fusion is only known once it is loaded; ``describe`` records it."""
