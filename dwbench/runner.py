@@ -20,7 +20,7 @@ from .data.store import open_store
 from .errors import DwbenchError
 from .methods import Method, get_method
 from .provenance import provenance
-from .schedule import Schedule, make_schedule
+from .schedule import Schedule, make_schedule, spread_indices
 
 INPUTS = ("full", "sparse", "sync")
 # metrics.json key -> per-frame metric; all root-relative ones use the store's root joint.
@@ -56,8 +56,10 @@ def frame_metrics(pred: np.ndarray, gt: np.ndarray, frames: np.ndarray, root: in
 
 
 def scored_mask(schedule: Schedule, eval_stride: int) -> np.ndarray:
-    """(N_out,) bool: the output frames that are scored, those of every ``eval_stride``-th group."""
-    return schedule.output_groups % eval_stride == 0
+    """(N_out,) bool: the output frames that are scored, those of every ``eval_stride``-th group spread over the
+    whole clip (:func:`dwbench.schedule.spread_indices`; the clip's start is not favoured)."""
+    groups = np.unique(schedule.output_groups)
+    return np.isin(schedule.output_groups, groups[spread_indices(len(groups), eval_stride)])
 
 
 def _check_out(out: Path) -> Path:

@@ -208,6 +208,18 @@ def _nominal(kind, n_frames, V, K, X, t0, rng) -> tuple[np.ndarray, np.ndarray, 
     return frames.astype(np.int64), views.astype(np.int64), groups.astype(np.int64), n_groups, span
 
 
+def spread_indices(n: int, stride: int) -> np.ndarray:
+    """Every ``stride``-th of ``n`` items, spread over the whole range: the centres of ``ceil(n / stride)`` equal
+    parts (stride 1: all). Strided scoring and validation pick groups with it, so that a clip's estimate does
+    not favour its start (where a subject often stands still) whatever the interval; the same rule for every
+    method keeps runs comparable. (n,) -> (ceil(n / stride),) int64 increasing."""
+    n, stride = int(n), int(stride)
+    if n <= 0:
+        return np.zeros(0, np.int64)
+    k = -(-n // stride)
+    return np.floor((np.arange(k) + 0.5) * n / k).astype(np.int64)
+
+
 def make_schedule(kind: str, n_frames: int, n_views: int, *, interval: int = 1, window: int | None = None,
                   seed: int = 0, fps: float = 50.0, jitter_ms: float = 0.0, drop: float = 0.0,
                   output: str = "capture", t0: int = 0) -> Schedule:

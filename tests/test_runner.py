@@ -98,12 +98,15 @@ def test_full_beats_sparse_and_stride_subsamples_groups(store, tmp_path):
     assert full["mpjpe_mm"]["avg"] < 1.0 < sparse["mpjpe_mm"]["avg"]
     strided = run(store, "triangulate", input="sparse", interval=1, eval_stride=3, out=tmp_path / "st")
     assert strided["eval_stride"] == 3
-    # Groups 0, 3, 6, ... of 4 outputs each: 200 frames -> 50 groups -> 17 scored; 150 -> 37 groups -> 13.
+    # Every 3rd group of 4 outputs, spread over the clip: 200 frames -> 50 groups -> 17 scored; 150 -> 37 -> 13.
     assert strided["n_frames"] == 4 * (17 + 13)
+    from dwbench.schedule import spread_indices
+
     with h5py.File(tmp_path / "st" / "predictions.h5", "r") as f:
         s = f["sequences/S9/Walking_1/scored"][()]
         frames = f["sequences/S9/Walking_1/frames"][()]
-        np.testing.assert_array_equal(s, (frames // 4) % 3 == 0)
+        n_groups = len(frames) // 4
+        np.testing.assert_array_equal(s, np.isin(frames // 4, spread_indices(n_groups, 3)))
 
 
 class _Broken(Method):

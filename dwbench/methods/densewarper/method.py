@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from ...data.store import open_store
+from ...schedule import spread_indices
 from ...errors import DwbenchError
 from ...train import check_compatible, load_model_file
 from .. import register
@@ -386,7 +387,8 @@ class DenseWarperTask:
         errors = []
         for name in self.val_names:
             seq = self.sequence(name)
-            groups = schedule_groups(self._schedule_for(seq), "block")[::self.val_stride]
+            groups = schedule_groups(self._schedule_for(seq), "block")
+            groups = [groups[i] for i in spread_indices(len(groups), self.val_stride)]
             for i in range(0, len(groups), 8):
                 chunk = groups[i:i + 8]
                 inp = group_inputs(seq, self.source, chunk, self.arch["fusion"], self.arch["lam"])
