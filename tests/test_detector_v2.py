@@ -182,3 +182,13 @@ def test_version_1_reproduces_what_it_wrote_before_versions_existed():
     digest = hashlib.sha256(s.keypoints.tobytes() + s.confidence.tobytes() + s.modes.tobytes()).hexdigest()
     assert digest[:16] == "c6a8e933a43ecd5a"
     assert not s.answer_is_heatmap and s.attrs["version"] == 1
+
+
+def test_interpolation_baselines_weight_their_keyframes_as_their_label_says(sample_stores, tmp_path):
+    from dwbench.runner import run
+
+    kw = dict(input="sync", interval=1, source=SB)
+    w = run(sample_stores["params"], "interp-slerp", out=tmp_path / "w", **kw)
+    a = run(sample_stores["params"], "interp-slerp", out=tmp_path / "a", options={"weighted": False}, **kw)
+    assert w["label"] == "Triangulate (weighted)+SLERP" and a["label"] == "Algebraic+SLERP"
+    assert w["mpjpe_mm"]["avg"] != a["mpjpe_mm"]["avg"]

@@ -1,4 +1,4 @@
-"""Synthetic 2D detector profiles (``synthetic:cpn-like``, ``synthetic:sb-like``).
+"""Synthetic 2D detector profiles (``synthetic:cpn-like``, ``synthetic:sb-like``), versioned.
 
 A profile turns ground-truth 2D joints into what a real top-down detector (CPN, SimpleBaseline) would output
 on Human3.6M: keypoints, confidences and a two-mode description of its heatmaps. It models what makes real
@@ -10,11 +10,18 @@ detections hard (shared/specs/noise-profiles.md), with parameters in ``data_spec
   heatmap pixels of its crop), times a per-joint factor, times ``1 + occlusion_gain * occlusion`` where the
   occlusion (:mod:`dwbench.data.self_occlusion`) is computed from ``gt3d`` and each camera;
 * gross failures lasting several frames: left/right swaps of limbs (more likely while the two limbs overlap in
-  the image) and outliers far from the joint (more likely while it is occluded), with rates scaled per action;
-* confidence: a noisy logistic function of the error and the occlusion, so that it is informative but not an
-  oracle;
-* heatmap modes: a main mode at the keypoint, wider and lower as the confidence falls, and a second mode at the
-  confusable location (the other limb where a swap is likely or happening, the true joint under an outlier).
+  the image) and outliers far from the joint (more likely while it is occluded), with rates scaled per action.
+
+Version 2 (``NAME@2``, what a bare name selects; :func:`_simulate_v2`): **the detector's answer is its heatmap**.
+The heatmap's amplitude, width and second mode follow from causes a detector can see (occlusion, the confusable
+limb's closeness, image speed, the joint, the action) and never from the sampled error; the keypoint is the
+decode of the rendered heatmap and the confidence its peak (:func:`read_out`, applied by the prepare pipeline
+once the crops are known). Every random draw is laid out frame by frame and every filter along time is causal,
+so a frame's noise does not depend on how much of the clip is prepared.
+
+Version 1 (``NAME@1``, :func:`_simulate_v1`, kept bit for bit): the confidence is a noisy logistic function of
+the sampled error, and the second heatmap mode sits at the true joint as strongly as the keypoint's, which a
+heatmap method could read and a keypoint method could not.
 
 The noise of a sequence depends only on ``(profile, seed, key)``.
 """
