@@ -213,6 +213,33 @@ def _joint_index(names: tuple[str, ...], name: str) -> int:
     return names.index(name)
 
 
+def swap_units(gt: np.ndarray, box: np.ndarray, swaps: dict, idx) -> tuple[np.ndarray, np.ndarray, list]:
+    """The left/right swap units of a profile and how close their limbs are in each image.
+
+    Args:
+        gt: (V, T, J, 2) px GT joints; box: (V, T) px box sides; swaps: the profile's ``swaps`` section;
+        idx: joint name -> index.
+
+    Returns:
+        ``partner`` (J,) the joint each one is confused with (itself where none), ``proximity`` (V, T, J) in
+        [0, 1] (1 = the two limbs coincide, ``exp(-d^2 / (2 proximity_box^2))`` for limbs d boxes apart), and per
+        unit ``(right joints, left joints, proximity (V, T))``.
+    """
+    V, T, J = gt.shape[:3]
+    partner = np.arange(J)
+    proximity = np.zeros((V, T, J))
+    units = []
+    for pairs in swaps["units"].values():
+        pairs = [(idx(a), idx(b)) for a, b in pairs]
+        ra, la = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+        partner[ra], partner[la] = la, ra
+        d = np.linalg.norm(gt[:, :, ra] - gt[:, :, la], axis=-1).mean(-1) / box   # (V, T) in boxes
+        w = np.exp(-0.5 * (d / float(swaps["proximity_box"])) ** 2)
+        proximity[:, :, ra] = proximity[:, :, la] = w[..., None]
+        units.append((ra, la, w))
+    return partner, proximity, units
+
+
 def _occlusion(gt_keypoints, cameras, gt3d, capsules) -> np.ndarray:
     if gt3d is not None:
         return self_occlusion(gt3d, cameras, capsules, uv=gt_keypoints)
@@ -291,15 +318,8 @@ def _simulate_v1(gt, cameras, params, rng_seed, *, fps, action, gt3d) -> Detecti
     # Left/right swaps: one event process per view and unit; a unit's pairs swap together.
     sw = params["swaps"]
     swapped = np.zeros((V, T, J), dtype=bool)
-    partner = np.arange(J)
-    proximity = np.zeros((V, T, J))
-    for pairs in sw["units"].values():
-        pairs = [(idx(a), idx(b)) for a, b in pairs]
-        ra, la = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-        partner[ra], partner[la] = la, ra
-        d = np.linalg.norm(gt[:, :, ra] - gt[:, :, la], axis=-1).mean(-1) / box   # (V, T) in boxes
-        w = np.exp(-0.5 * (d / float(sw["proximity_box"])) ** 2)
-        proximity[:, :, ra] = proximity[:, :, la] = w[..., None]
+    partner, proximity, units = swap_units(gt, box, sw, idx)
+    for ra, la, w in units:
         haz = _hazard(float(sw["rate_per_s"]) * gross, fps, float(sw["proximity_floor"]) + w)
         active, _ = draw_events(r_swap, haz, float(sw["mean_duration_ms"]) * frames_per_ms, int(sw["min_frames"]))
         swapped[:, :, ra] |= active[..., None]
@@ -480,15 +500,8 @@ def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed
 
     sw = params["swaps"]
     swapped = np.zeros((V, T, J), dtype=bool)
-    partner = np.arange(J)
-    proximity = np.zeros((V, T, J))
-    for pairs in sw["units"].values():
-        pairs = [(idx(a), idx(b)) for a, b in pairs]
-        ra, la = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-        partner[ra], partner[la] = la, ra
-        d = np.linalg.norm(gt[:, :, ra] - gt[:, :, la], axis=-1).mean(-1) / box   # (V, T) in boxes
-        w = np.exp(-0.5 * (d / float(sw["proximity_box"])) ** 2)
-        proximity[:, :, ra] = proximity[:, :, la] = w[..., None]
+    partner, proximity, units = swap_units(gt, box, sw, idx)
+    for ra, la, w in units:
         haz = np.clip(float(sw["rate_per_s"]) * gross / fps * (float(sw["proximity_floor"]) + w), 0.0, 0.5)
         active, _ = causal_events(error_draws, haz, float(sw["mean_duration_ms"]) * frames_per_ms,
                                   int(sw["min_frames"]))
