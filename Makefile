@@ -8,7 +8,8 @@ STAMP := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
-	# torch first, pinned to the CPU wheel: a bare `torch` would pull a multi-GB CUDA build.
+	# torch first, pinned: where pip finds the local CPU wheel of 2.13.0 it takes that one; a bare `torch` (or a
+	# range another package asks for) would pull a multi-GB CUDA build from the index.
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[test,ray]'
 	touch $(STAMP)

@@ -119,14 +119,15 @@ Example:
 @click.option("--jitter-ms", type=float, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
 @click.option("--drop", type=float, default=0.0, show_default=True, help="Probability a capture is lost.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder to create.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
 def run_cmd(store, method, input_, interval, window, source, split, eval_stride, fill, checkpoint, option, seed,
-            output, jitter_ms, drop, out):
+            output, jitter_ms, drop, out, quiet):
     """Run a METHOD on a store's split and write predictions, schedule and metrics to --out."""
     from .runner import method_options, run
 
     m = run(store, method, input=input_, interval=interval, window=window, source=source, split=split, out=out,
             eval_stride=eval_stride, seed=seed, output=output, jitter_ms=jitter_ms, drop=drop,
-            options=method_options(option, fill=fill, checkpoint=checkpoint), progress=True)
+            options=method_options(option, fill=fill, checkpoint=checkpoint), progress=not quiet)
     click.echo(f"{m['label']} ({m['input_type']}, interval {m['interval']}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
                f"avg over {len(m['mpjpe_mm']['per_action'])} actions, {m['n_frames']} frames -> {out}")
 

@@ -27,3 +27,13 @@ def test_help_ends_with_an_example(path):
     assert r.exit_code == 0
     tail = r.output.strip().splitlines()[-8:]
     assert any(line.strip().startswith("dwbench ") for line in tail), r.output
+
+
+def test_run_quiet_draws_no_progress_bar(tmp_path):
+    from dwbench.data.prepare import prepare_sample
+
+    store = prepare_sample(tmp_path / "s.h5", max_frames=20, quiet=True, jobs=1)
+    r = CliRunner().invoke(cli, ["run", "--store", str(store), "--method", "triangulate", "--input", "sparse",
+                                 "--out", str(tmp_path / "r"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert r.output.count("\n") == 1 and "MPJPE" in r.output     # the one summary line, nothing else
