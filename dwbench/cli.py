@@ -10,6 +10,7 @@ import sys
 
 import click
 
+from .device import DEVICES
 from .errors import DwbenchError
 
 
@@ -120,14 +121,16 @@ Example:
 @click.option("--drop", type=float, default=0.0, show_default=True, help="Probability a capture is lost.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder to create.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
+              help="Where a torch method runs (auto: CUDA when present; numpy methods use the CPU).")
 def run_cmd(store, method, input_, interval, window, source, split, eval_stride, fill, checkpoint, option, seed,
-            output, jitter_ms, drop, out, quiet):
+            output, jitter_ms, drop, out, quiet, device):
     """Run a METHOD on a store's split and write predictions, schedule and metrics to --out."""
     from .runner import method_options, run
 
     m = run(store, method, input=input_, interval=interval, window=window, source=source, split=split, out=out,
             eval_stride=eval_stride, seed=seed, output=output, jitter_ms=jitter_ms, drop=drop,
-            options=method_options(option, fill=fill, checkpoint=checkpoint), progress=not quiet)
+            options=method_options(option, fill=fill, checkpoint=checkpoint), progress=not quiet, device=device)
     click.echo(f"{m['label']} ({m['input_type']}, interval {m['interval']}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
                f"avg over {len(m['mpjpe_mm']['per_action'])} actions, {m['n_frames']} frames -> {out}")
 
@@ -344,14 +347,16 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--loss", default=None, help="Training loss (adafuse: mse or smooth2d).")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Training option (repeatable).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
+              help="Where the model trains (auto: CUDA when present; methods without device support use the CPU).")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Training folder (model.pt).")
 def train_cmd(method, store, source, input_, interval, epochs, max_steps, val_every, batch_size, lr, seed, width, loss,
-              option, quiet, out):
+              option, quiet, device, out):
     """Train a learned METHOD on the store's train split into --out (resumable)."""
     from .methods import train_method
     from .runner import method_options
 
-    rec = train_method(method, store, out, quiet=quiet, epochs=epochs, max_steps=max_steps, val_every=val_every,
+    rec = train_method(method, store, out, quiet=quiet, device=device, epochs=epochs, max_steps=max_steps, val_every=val_every,
                        batch_size=batch_size, lr=lr, seed=seed, options=method_options(option, source=source, input=input_,
                                                                 interval=interval, width=width, loss=loss))
     last = rec["log"][-1] if rec["log"] else {}
@@ -403,7 +408,7 @@ Example:
   dwbench reproduce --store runs/sample.h5 --quick --out runs/reproduce_quick
 \b
 Cost: --quick on the store of all of ../shared/data/h36m_motion (S9 test, ~60,000 frames) ran 19 trainings of
-4 steps and 44 cells in 9.5 minutes on 2 cores (it scores about 300 test frames a cell). The full
+4 steps and 48 cells in 20 minutes on 2 cores shared with a training (it scores about 300 test frames a cell). The full
 setting trains every learned method with its default epochs for each source and interval it is run at (about
 10 trainings per source plus about 40 cells on the sample store): expect hours on 2 cores, dominated by training.
 Estimate it for your store as the sum of `seconds` in OUT/sweep.json of a --quick run, with each training's

@@ -90,7 +90,7 @@ def _progress(enabled: bool):
 def run(store_path: str | os.PathLike, method: str | Method, *, input: str = "full", interval: int = 1,
         window: int | None = None, source: str = "gt", split: str = "test", out: str | os.PathLike,
         eval_stride: int = 1, seed: int = 0, output: str = "capture", jitter_ms: float = 0.0, drop: float = 0.0,
-        options: dict[str, Any] | None = None, progress: bool = False) -> dict[str, Any]:
+        options: dict[str, Any] | None = None, progress: bool = False, device: str = "cpu") -> dict[str, Any]:
     """Run ``method`` on every sequence of ``split`` and write the run folder ``out``.
 
     Args:
@@ -104,6 +104,8 @@ def run(store_path: str | os.PathLike, method: str | Method, *, input: str = "fu
         seed, output, jitter_ms, drop: schedule parameters (:func:`dwbench.schedule.make_schedule`).
         options: method options (``fill``, ``checkpoint``, ...).
         progress: show a progress bar over sequences on stderr.
+        device: where a torch method runs (``auto``, ``cpu``, ``cuda``, ``mps``); a method that runs on the CPU
+            only takes ``auto`` (as the CPU) or ``cpu``. Recorded in metrics.json.
 
     Returns:
         the metrics dict written to ``out/metrics.json``.
@@ -116,6 +118,7 @@ def run(store_path: str | os.PathLike, method: str | Method, *, input: str = "fu
     kind = schedule_kind(input, window)
     options = dict(options or {})
     m = method if isinstance(method, Method) else get_method(method, **options)
+    m.device = _method_device(m, device)
     if input not in m.inputs:
         raise DwbenchError(f"method {m.name!r} does not support --input {input} (supports: {', '.join(m.inputs)})")
     store = open_store(store_path)
@@ -234,7 +237,7 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
     result: dict[str, Any] = {
         "method": m.name, "label": m.label or m.name, "input": input, "input_type": m.input_type(input),
         "interval": interval, "interval_ms": interval * 1000.0 / store.fps, "window": window, "source": source,
-        "source_profile": _source_profile(store.sequence(names[0]), source),
+        "source_profile": _source_profile(store.sequence(names[0]), source), "device": str(m.device),
         "dataset": store.dataset, "split": split, "store": str(store.path), "eval_stride": eval_stride,
         # the method's own default counts: a densewarper run without --option ablation=... is the full model
         "ablation": m.options.get("ablation", options.get("ablation")), "n_frames": int(all_actions.size),
@@ -251,6 +254,20 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
     (tmp / "schedule.json").write_text(json.dumps({str(n): s.to_dict() for n, s in sorted(schedules.items())}))
     (tmp / "metrics.json").write_text(json.dumps(result, indent=2, default=str) + "\n")
     return result
+
+
+def _method_device(m: Method, device: str):
+    """The torch device ``m`` runs on: ``device`` where the method can use it, the CPU for ``auto`` where not."""
+    import torch
+
+    from .device import resolve_device
+
+    dev = resolve_device(device)
+    if dev.type != "cpu" and dev.type not in m.devices:
+        if str(device).lower() == "auto":
+            return torch.device("cpu")
+        raise DwbenchError(f"method {m.name!r} runs on the CPU only (--device {device} is not supported)")
+    return dev
 
 
 def _source_profile(seq, source: str) -> str | None:

@@ -18,6 +18,7 @@ import math
 import os
 import signal
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -25,6 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from .device import resolve_device, to_device
 from .errors import DwbenchError
 from .provenance import provenance
 
@@ -147,8 +149,12 @@ def load_model_file(path: str | os.PathLike, method: str) -> dict:
 
 
 def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quiet: bool = False,
-          inputs: list = ()) -> dict:
+          inputs: list = (), device: str = "cpu") -> dict:
     """Train ``task``'s model into ``out_dir``, resuming from ``out_dir/checkpoint.pt`` if present.
+
+    ``device`` (:func:`dwbench.device.resolve_device`): where the model, the batches and the loss live; a task
+    that declares ``devices`` without it is refused there (``auto`` falls back to the CPU). Not part of the
+    training options: a training may resume on another device; checkpoints and model.pt hold CPU tensors.
 
     Returns the final record (also saved as ``out_dir/model.pt``): method, config, train config,
     state_dict, validation history, provenance.
@@ -164,9 +170,10 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         raise DwbenchError("training folder is not writable", out)
 
     task_cfg = task.config()
+    dev = _task_device(task, device)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % (2 ** 32))
-    model = task.build_model()
+    model = task.build_model().to(dev)
     optim = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
                              weight_decay=cfg.weight_decay)
     n_items = task.n_items()
@@ -196,7 +203,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
 
     def save_checkpoint():
         _atomic_save({"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(),
-                      "state_dict": model.state_dict(), "optimizer": optim.state_dict(),
+                      "state_dict": _cpu_state(model), "optimizer": to_device(optim.state_dict(), "cpu"),
                       "step": step, "log": log, "timing": timing, "elapsed_s": elapsed}, ck_path)
         write_logs()
 
@@ -235,7 +242,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
                     group["lr"] = lr_at(cfg, epoch)
                 torch.manual_seed(cfg.seed * 1_000_003 + step)
                 model.train()
-                loss = task.loss(model, task.batch(idx))
+                loss = task.loss(model, to_device(task.batch(idx), dev))
                 if not torch.isfinite(loss):
                     raise DwbenchError(f"training diverged at step {step} (loss {loss.item()})")
                 optim.zero_grad(set_to_none=True)
@@ -264,7 +271,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
             signal.signal(signal.SIGINT, old_handler)
 
     record = {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(),
-              "state_dict": model.state_dict(), "log": log,
+              "state_dict": _cpu_state(model), "log": log,
               "provenance": provenance(config={"task": task_cfg, "train": cfg.to_dict()}, seed=cfg.seed,
                                        inputs=inputs),
               "train_seconds_this_session": time.time() - t_start, "train_seconds": elapsed, "timing": timing}
@@ -274,6 +281,22 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(), "steps": step,
          "final": log[-1] if log else None, "provenance": record["provenance"]}, indent=2, default=str))
     return record
+
+
+def _task_device(task, device: str):
+    """The torch device a training task runs on: ``device`` if the task can use it, the CPU for ``auto`` when it
+    cannot; naming a device the task cannot use is refused."""
+    dev = resolve_device(device)
+    if dev.type != "cpu" and dev.type not in getattr(task, "devices", ("cpu",)):
+        if str(device).lower() == "auto":
+            return torch.device("cpu")
+        raise DwbenchError(f"{task.method} trains on the CPU only so far (--device {device} is not supported)")
+    return dev
+
+
+def _cpu_state(model: torch.nn.Module) -> dict:
+    """The model's weights as CPU tensors (files load anywhere)."""
+    return OrderedDict((k, v.detach().cpu()) for k, v in model.state_dict().items())
 
 
 def _main_thread() -> bool:

@@ -69,19 +69,21 @@ def make_train_task(name: str, store, **options):
     return cls.train_task(store, **options)
 
 
-def train_method(name: str, store, out, *, quiet: bool = False, options: dict | None = None, **train_options):
+def train_method(name: str, store, out, *, quiet: bool = False, options: dict | None = None, device: str = "cpu",
+                 **train_options):
     """Train learned method ``name`` on ``store`` into folder ``out`` (resuming a killed run there).
 
     ``train_options`` are :class:`dwbench.train.TrainConfig` fields (``epochs``, ``max_steps``, ``batch_size``,
     ``lr``, ``seed``, ...); those left ``None`` take the method's ``train_defaults``. ``options`` go to the
-    method's training task. Returns the final record of :func:`dwbench.train.train`.
+    method's training task; ``device`` is where it trains (:func:`dwbench.train.train`). Returns the final record
+    of :func:`dwbench.train.train`.
     """
     from ..train import TrainConfig, train
 
     task = make_train_task(name, store, **(options or {}))
     given = {k: v for k, v in train_options.items() if v is not None}
     cfg = TrainConfig(**{**getattr(METHODS[name], "train_defaults", {}), **given})
-    return train(task, out, cfg, quiet=quiet, inputs=[store])
+    return train(task, out, cfg, quiet=quiet, inputs=[store], device=device)
 
 
 __all__ = ["METHODS", "Method", "register", "get_method", "available", "make_train_task", "train_method"]

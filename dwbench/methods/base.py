@@ -28,6 +28,8 @@ class Method:
     # True: predict() accepts ``frames`` (a subset of the output frames) and returns poses for those only, so
     # ``--eval-stride`` also saves compute (the runner leaves the other frames NaN in predictions.h5).
     predicts_subset: ClassVar[bool] = False
+    # torch devices predict() can use (the runner sets ``self.device``); numpy methods run on the CPU
+    devices: ClassVar[tuple[str, ...]] = ("cpu",)
 
     def __init__(self, **options: Any):
         given = {k: v for k, v in options.items() if v is not None}

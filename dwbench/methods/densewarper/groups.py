@@ -145,11 +145,11 @@ def decode_targets(refined: torch.Tensor, groups: list[Group], affines: np.ndarr
     for b, g in enumerate(groups):
         hm = refined[b, :, g.targets]                                   # (M ranks, R, J, H, W)
         coords, peak = soft_argmax_windowed(hm)                          # (M, R, J, 2), (M, R, J)
-        A = torch.from_numpy(affines[b]).to(coords.dtype)[:, None]      # (M, 1, 2, 3)
+        A = torch.from_numpy(affines[b]).to(coords.device, coords.dtype)[:, None]      # (M, 1, 2, 3)
         uv = heatmap_to_image(coords, A.expand(-1, len(g.targets), -1, -1))
         inv = np.argsort(g.views)                                       # rank of each view
-        uv_rows.append(uv[inv].detach().numpy())
-        w_rows.append(peak[inv].detach().numpy())
+        uv_rows.append(uv[inv].detach().cpu().numpy())
+        w_rows.append(peak[inv].detach().cpu().numpy())
     uv = np.concatenate(uv_rows, axis=1)                                # (M views, N, J, 2)
     w = np.concatenate(w_rows, axis=1) if weighted else (np.concatenate(w_rows, axis=1) > 0.01)
     X = triangulate_cameras(cameras, uv.astype(np.float64), w.astype(np.float64))

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from ...data.store import open_store
+from ...device import model_device
 from ...schedule import spread_indices
 from ...errors import DwbenchError
 from ...train import check_compatible, load_model_file
@@ -96,6 +97,7 @@ class DenseWarper(Method):
     learned = True
     # full: the Full references of the same pipeline (ablation none or fusion on every view at every frame)
     inputs = ("sparse", "full")
+    devices = ("cpu", "cuda", "mps")
     predicts_subset = True
     defaults: dict[str, Any] = {"ablation": "full", "grouping": "block", "stream": False, "fusion": "paper",
                                 "lam": 0.5, "weighted": False, "batch": 8}
@@ -114,6 +116,7 @@ class DenseWarper(Method):
         self.label = self.row_label()
         self._model: DenseWarperModel | None = None
         self._config: dict | None = None
+        self.device = torch.device("cpu")   # set by the runner (--device)
         self._latency_ms: list[float] = []
         self._n_groups = 0
 
@@ -155,6 +158,7 @@ class DenseWarper(Method):
                                                heatmap_size=heatmap_size, lam=float(self.options["lam"]),
                                                fusion=fusion, ablation=self.options["ablation"],
                                                **CPU_ARCH).eval()
+            self._model.to(self.device)
         return self._model
 
     # -- the contract -------------------------------------------------------------------------
@@ -197,7 +201,7 @@ class DenseWarper(Method):
             for i in range(0, len(groups), bs):
                 chunk = groups[i:i + bs]
                 inp = group_inputs(seq, source, chunk, _fusion_of(model), model.lam)
-                refined = model(inp.h, inp.fused, slots=_slots(chunk))
+                refined = model(inp.h.to(self.device), inp.fused.to(self.device), slots=_slots(chunk))
                 out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, _bool(self.options["weighted"])))
         self._n_groups += len(groups)
         return np.concatenate(out)
@@ -225,7 +229,7 @@ class DenseWarper(Method):
             if ablation == "fusion":   # off-diagonal slots (the diagonal is the own heatmap)
                 diag = torch.diagonal(inp.fused, dim1=1, dim2=2).permute(0, 4, 1, 2, 3)
                 maps = (inp.fused.sum(2) - diag) / (M - 1)
-            out.append(decode_targets(maps.unsqueeze(2), groups, inp.affines, seq.cameras,
+            out.append(decode_targets(maps.unsqueeze(2).to(self.device), groups, inp.affines, seq.cameras,
                                       _bool(self.options["weighted"])))
         self._n_groups += len(frames)
         return np.concatenate(out) if out else np.zeros((0, len(seq.gt3d[0]), 3), np.float32)
@@ -241,7 +245,7 @@ class DenseWarper(Method):
             for g in groups:
                 t0 = time.perf_counter()
                 inp = group_inputs(seq, source, [g], _fusion_of(model), model.lam)
-                refined = model(inp.h, inp.fused, slots=g.targets)
+                refined = model(inp.h.to(self.device), inp.fused.to(self.device), slots=g.targets)
                 out.append(decode_targets(refined, [g], inp.affines, seq.cameras, _bool(self.options["weighted"])))
                 self._latency_ms.append((time.perf_counter() - t0) * 1000.0)
         self._n_groups += len(groups)
@@ -285,6 +289,8 @@ class DenseWarperTask:
     """
 
     method = METHOD
+    #: the model, the batches and the loss can live on any of these (the fusion is computed on the CPU)
+    devices = ("cpu", "cuda", "mps")
 
     def __init__(self, store, *, source: str = "gt", input: str = "sparse", interval=1, window=None, seed=0,
                  arch: str = "cpu", channels=None, blocks=None, offset_stride=None, fusion: str = "paper",
@@ -377,7 +383,7 @@ class DenseWarperTask:
         h, fused, kp, w = batch
         refined = model(h, fused)
         M = h.shape[1]
-        off = ~torch.eye(M, dtype=torch.bool)                            # only warped (view, frame) entries
+        off = ~torch.eye(M, dtype=torch.bool, device=h.device)           # only warped (view, frame) entries
         coords, _ = soft_argmax_windowed(refined[:, off])
         return joint_2d_smooth_loss(coords, kp[:, off], w[:, off], heatmap_size=self.size)
 
@@ -392,7 +398,8 @@ class DenseWarperTask:
             for i in range(0, len(groups), 8):
                 chunk = groups[i:i + 8]
                 inp = group_inputs(seq, self.source, chunk, self.arch["fusion"], self.arch["lam"])
-                pred = decode_targets(model(inp.h, inp.fused), chunk, inp.affines, seq.cameras)
+                dev = model_device(model)
+                pred = decode_targets(model(inp.h.to(dev), inp.fused.to(dev)), chunk, inp.affines, seq.cameras)
                 gt = seq.gt3d[output_frames_of(chunk)]
                 errors.append(mpjpe_root_relative(pred, gt, root=self.store.root_joint))
         return {"val_mpjpe_mm": float(np.concatenate(errors).mean())} if errors else {}
