@@ -6,6 +6,7 @@ and exits with status 2; ``--verbose`` shows the traceback instead.
 
 from __future__ import annotations
 
+import math
 import sys
 
 import click
@@ -48,6 +49,27 @@ def cli(ctx, verbose):
     ctx.obj["verbose"] = verbose
 
 
+class _Finite(click.FloatRange):
+    """A float range that also refuses NaN and infinities (``FloatRange`` lets NaN through its comparisons)."""
+
+    def convert(self, value, param, ctx):
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return rv
+
+
+#: Ranges of the numeric options, checked by click before any work starts (one line and exit 2 otherwise).
+_MAX_INT = 2 ** 31 - 1
+COUNT = click.IntRange(1, _MAX_INT)                       # frames, steps, strides, sizes: at least one
+SEED = click.IntRange(0, 2 ** 32 - 1)                     # numpy seeds are non-negative 32-bit
+JOBS = click.IntRange(0, 1024)                            # 0 = one per CPU
+HEATMAP_SIZE = click.IntRange(4, 1024)
+POSITIVE = _Finite(0.0, min_open=True)
+NON_NEGATIVE = _Finite(0.0)
+PROBABILITY = _Finite(0.0, 1.0, max_open=True)
+
+
 class _MethodChoice(click.Choice):
     """``--method`` choices read from the registry when first needed (importing methods pulls in torch)."""
 
@@ -69,14 +91,14 @@ Example:
   dwbench schedule interleaved --interval 2 --views 4 --frames 48 --show
   dwbench schedule nonuniform --window 10 --seed 1 --plot nonuniform.png""")
 @click.argument("kind", type=click.Choice(["full", "interleaved", "nonuniform", "sync"]))
-@click.option("--interval", type=int, default=1, show_default=True, help="Frames K between capture slots.")
-@click.option("--window", type=int, default=None, help="Slots X per window (nonuniform; X > views).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random placement/jitter/drops.")
-@click.option("--views", type=int, default=4, show_default=True, help="Number of views V.")
-@click.option("--frames", type=int, default=48, show_default=True, help="Frames in the sequence.")
-@click.option("--fps", type=float, default=50.0, show_default=True, help="Frame rate (Hz).")
-@click.option("--jitter-ms", type=float, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
-@click.option("--drop", type=float, default=0.0, show_default=True, help="Probability a capture is lost.")
+@click.option("--interval", type=COUNT, default=1, show_default=True, help="Frames K between capture slots.")
+@click.option("--window", type=COUNT, default=None, help="Slots X per window (nonuniform; X > views).")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of the random placement/jitter/drops.")
+@click.option("--views", type=click.IntRange(2, 64), default=4, show_default=True, help="Number of views V.")
+@click.option("--frames", type=COUNT, default=48, show_default=True, help="Frames in the sequence.")
+@click.option("--fps", type=POSITIVE, default=50.0, show_default=True, help="Frame rate (Hz).")
+@click.option("--jitter-ms", type=NON_NEGATIVE, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
+@click.option("--drop", type=PROBABILITY, default=0.0, show_default=True, help="Probability a capture is lost.")
 @click.option("--output", type=click.Choice(["capture", "every-frame"]), default="capture", show_default=True)
 @click.option("--show", is_flag=True, help="Print the timeline (views x frames).")
 @click.option("--plot", type=click.Path(dir_okay=False), default=None, help="Draw the timeline into a PNG.")
@@ -105,20 +127,20 @@ Example:
 @click.option("--method", required=True, type=_MethodChoice(), help="Registered method.")
 @click.option("--input", "input_", type=click.Choice(["full", "sparse", "sync"]), default="full",
               show_default=True, help="Input regime: all views every frame, interleaved views, or synchronised.")
-@click.option("--interval", type=int, default=1, show_default=True, help="Frames K between capture slots.")
-@click.option("--window", type=int, default=None, help="Non-uniform window X (with --input sparse).")
+@click.option("--interval", type=COUNT, default=1, show_default=True, help="Frames K between capture slots.")
+@click.option("--window", type=COUNT, default=None, help="Non-uniform window X (with --input sparse).")
 @click.option("--source", default="gt", show_default=True, help="2D source in the store (gt, cpn, ...).")
 @click.option("--split", default="test", show_default=True, help="Split whose sequences are run.")
-@click.option("--eval-stride", type=int, default=1, show_default=True, help="Score every N-th group only.")
+@click.option("--eval-stride", type=COUNT, default=1, show_default=True, help="Score every N-th group only.")
 @click.option("--fill", type=click.Choice(["hold", "linear"]), default=None,
               help="Sparse triangulation: hold each view's last 2D, or interpolate it.")
 @click.option("--checkpoint", type=click.Path(), default=None, help="model.pt of a learned method.")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Method option (repeatable).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Schedule seed (nonuniform, jitter, drop).")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Schedule seed (nonuniform, jitter, drop).")
 @click.option("--output", type=click.Choice(["capture", "every-frame"]), default="capture", show_default=True,
               help="Output (and score) at capture frames, or at every frame.")
-@click.option("--jitter-ms", type=float, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
-@click.option("--drop", type=float, default=0.0, show_default=True, help="Probability a capture is lost.")
+@click.option("--jitter-ms", type=NON_NEGATIVE, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
+@click.option("--drop", type=PROBABILITY, default=0.0, show_default=True, help="Probability a capture is lost.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder to create.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
@@ -177,18 +199,18 @@ def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir):
 def _prepare_options(f):
     """Options shared by every ``prepare`` subcommand."""
     f = click.option("--quiet", is_flag=True, help="No progress bar.")(f)
-    f = click.option("--jobs", type=int, default=0, show_default=True, help="Worker processes writing sequences "
+    f = click.option("--jobs", type=JOBS, default=0, show_default=True, help="Worker processes writing sequences "
                      "side by side (0 = one per CPU; the store is the same for every value).")(f)
-    f = click.option("--seed", type=int, default=0, show_default=True, help="Seed of synthetic sources.")(f)
+    f = click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of synthetic sources.")(f)
     f = click.option("--truncate", default="3", show_default=True, help="Cut each heatmap Gaussian to a window "
                      "of +-N sigma (3 = the official generator's), or 'none' for whole Gaussians.")(f)
-    f = click.option("--sigma", type=float, default=None, help="Heatmap Gaussian sigma, heatmap px "
+    f = click.option("--sigma", type=_Finite(0.0, 256.0, min_open=True), default=None, help="Heatmap Gaussian sigma, heatmap px "
                      "[default: heatmap size / 32, i.e. 2 at 64]")(f)
     f = click.option("--crop-from", type=click.Choice(["gt", "source"]), default="gt", show_default=True,
                      help="Crop box around the GT joints (official) or around each source's own 2D joints.")(f)
-    f = click.option("--crop", "crop_size", type=int, default=256, show_default=True,
+    f = click.option("--crop", "crop_size", type=COUNT, default=256, show_default=True,
                      help="Image crop side the heatmaps stand for, px.")(f)
-    f = click.option("--heatmap-size", type=int, default=64, show_default=True, help="Heatmap H = W, px.")(f)
+    f = click.option("--heatmap-size", type=HEATMAP_SIZE, default=64, show_default=True, help="Heatmap H = W, px.")(f)
     f = click.option("--heatmaps", type=click.Choice(["params", "dense", "none"]), default="params",
                      show_default=True, help="Store Gaussian parameters (rendered on read), dense float16 "
                      "heatmaps, or none.")(f)
@@ -225,7 +247,7 @@ Example:
   dwbench prepare sample --out runs/sample.h5
   dwbench prepare sample --out runs/sample_sb.h5 --source gt --source synthetic:sb-like --heatmaps dense""")
 @_prepare_options
-@click.option("--max-frames", type=int, default=None, help="Keep only the first N frames of each sequence.")
+@click.option("--max-frames", type=COUNT, default=None, help="Keep only the first N frames of each sequence.")
 def prepare_sample_cmd(out, max_frames, **store):
     """The embedded sample: 10 s of every action of S1 (train) and S9 (test), real Human3.6M cameras."""
     from .data.prepare import prepare_sample
@@ -241,7 +263,7 @@ Example:
 @click.option("--motion-dir", required=True, type=click.Path(file_okay=False), help="Folder of S<k>.npz files.")
 @click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S1,S9 [default: all files].")
 @click.option("--rig", default="h36m", show_default=True, help="Camera rig the motion is seen by: h36m (per-subject real cameras), 3dhp (MPI-INF-3DHP cameras 0, 2, 7, 8) or a camera.calibration file.")
-@click.option("--max-frames", type=int, default=None, help="Keep only the first N frames of each sequence.")
+@click.option("--max-frames", type=COUNT, default=None, help="Keep only the first N frames of each sequence.")
 @click.option("--skip-outside", is_flag=True, help="Leave out (with a warning) sequences with a joint outside "
               "an image, instead of stopping.")
 def prepare_motion_cmd(out, motion_dir, subjects, rig, max_frames, skip_outside, **store):
@@ -335,14 +357,14 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--source", default="gt", show_default=True, help="2D source in the store (gt, cpn, ...).")
 @click.option("--input", "input_", type=click.Choice(["full", "sparse", "sync"]), default=None,
               help="Input regime the model is trained for (default: the method's).")
-@click.option("--interval", type=int, default=None, help="Frames K between capture slots (default 1).")
-@click.option("--epochs", type=int, default=None, help="Passes over the training items (method default).")
-@click.option("--max-steps", type=int, default=None, help="Stop after this many steps in total.")
-@click.option("--val-every", type=int, default=None,
+@click.option("--interval", type=COUNT, default=None, help="Frames K between capture slots (default 1).")
+@click.option("--epochs", type=COUNT, default=None, help="Passes over the training items (method default).")
+@click.option("--max-steps", type=COUNT, default=None, help="Stop after this many steps in total.")
+@click.option("--val-every", type=COUNT, default=None,
               help="Also validate every N steps and before the first (the convergence curve).")
-@click.option("--batch-size", type=int, default=None, help="Items per step (method default).")
-@click.option("--lr", type=float, default=None, help="Adam learning rate (method default).")
-@click.option("--seed", type=int, default=None, help="Random seed (default 0).")
+@click.option("--batch-size", type=COUNT, default=None, help="Items per step (method default).")
+@click.option("--lr", type=POSITIVE, default=None, help="Adam learning rate (method default).")
+@click.option("--seed", type=SEED, default=None, help="Random seed (default 0).")
 @click.option("--width", default=None, help="Network width (adafuse: cpu, official or conv,feat,dist,mlp...).")
 @click.option("--loss", default=None, help="Training loss (adafuse: mse or smooth2d).")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Training option (repeatable).")
@@ -374,7 +396,7 @@ def _echo_sweep(result: dict) -> None:
 def _sweep_options(f):
     """Executor options shared by ``sweep`` and ``reproduce``."""
     f = click.option("--retry-failed", is_flag=True, help="Rerun the cells that failed before (FAILED marker).")(f)
-    f = click.option("--max-parallel", type=int, default=None, help="At most this many CPUs busy at once "
+    f = click.option("--max-parallel", type=click.IntRange(1, 1024), default=None, help="At most this many CPUs busy at once "
                      "[default: os.cpu_count()].")(f)
     f = click.option("--address", default=None, help="Existing Ray cluster (ray executor); default: a local "
                      "Ray started for the sweep, loopback only.")(f)
@@ -434,7 +456,7 @@ Example:
 @click.option("--benchmarks-dir", type=click.Path(file_okay=False), default=None,
               help="Folder of benchmark scripts [default: benchmarks/ of the source tree].")
 @click.option("--only", default=None, help="Comma-separated benchmark names (script stems).")
-@click.option("--timeout", "timeout_s", type=float, default=None, help="Seconds allowed per benchmark.")
+@click.option("--timeout", "timeout_s", type=POSITIVE, default=None, help="Seconds allowed per benchmark.")
 def bench_cmd(quick, benchmarks_dir, only, timeout_s):
     """Run every benchmark script and print one JSON summary (each result or error, and the machine)."""
     import json
@@ -451,7 +473,7 @@ Example:
 Rerunning continues where it stopped (finished runs are kept, trainings resume).""")
 @click.option("--out", default="demo_out", show_default=True, type=click.Path(file_okay=False),
               help="Folder for the store, trainings, runs, tables and figures.")
-@click.option("--max-frames", type=int, default=200, show_default=True,
+@click.option("--max-frames", type=COUNT, default=200, show_default=True,
               help="Use the first N frames (50 Hz) of each 500-frame sample clip.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def demo_cmd(out, max_frames, quiet):

@@ -295,12 +295,12 @@ def case_schedule_window_below_views(tmp, ctx):
 
 @case
 def case_schedule_zero_fps(tmp, ctx):
-    return Case(["schedule", "interleaved", "--fps", "0"], ("frame rate",))
+    return Case(["schedule", "interleaved", "--fps", "0"], ("--fps", "range"))
 
 
 @case
 def case_schedule_negative_fps(tmp, ctx):
-    return Case(["schedule", "sync", "--fps", "-25"], ("frame rate",))
+    return Case(["schedule", "sync", "--fps", "-25"], ("--fps", "range"))
 
 
 @case
@@ -527,7 +527,7 @@ def case_prepare_unknown_profile(tmp, ctx):
 @case
 def case_prepare_tiny_heatmaps(tmp, ctx):
     out = tmp / "s.h5"
-    return Case(_prepare_sample(out, "--heatmap-size", "2"), ("heatmap size",), out=out)
+    return Case(_prepare_sample(out, "--heatmap-size", "2"), ("--heatmap-size", "range"), out=out)
 
 
 @case
