@@ -535,43 +535,38 @@ def _notes(runs: list[Run], mkey: str, kind: str) -> list[str]:
 
 
 def _unique_labels(rows: list[Row], runs: list[Run]) -> list[Row]:
-    """Make the method labels of a section's rows unique: a label shared by several rows gets what tells them
-    apart (interval / window, then input type, then the store, then the run folder) appended, so that no two
-    rows of a table print alike."""
+    """Make the method labels of a section's rows unique: rows sharing a label get what tells them apart
+    appended, trying in turn the ablation (runs written before DenseWarper labels named it), the interval /
+    window, the input type, the store and the run folder, until every row of the group reads differently."""
     by_name = {r.name: r for r in runs}
 
-    def first_run(row: Row):
+    def run_of(row: Row) -> Run | None:
         return by_name.get(next(iter(row.runs.values()), None))
 
-    def differs(group: list[Row], fn) -> bool:
-        return len({fn(r) for r in group}) == len(group)
-
-    keys = [
-        # runs written before DenseWarper labels named their ablation
+    tells = [
         lambda row: "" if (row.meta.get("ablation") or "full") == "full" else str(row.meta.get("ablation")),
         lambda row: (f"k={row.meta.get('interval')}" if row.meta.get("window") is None
                      else f"window {row.meta.get('window')}"),
         lambda row: str(row.cells.get("input_type")),
-        lambda row: Path(str((first_run(row).get("store") if first_run(row) else None) or "?")).name,
+        lambda row: Path(str((run_of(row).get("store") if run_of(row) else None) or "?")).name,
         lambda row: str(next(iter(row.runs.values()), "?")),
     ]
-    labels = [row.cells["method"] for row in rows]
-    for label in set(labels):
+    for label in {row.cells["method"] for row in rows}:
         group = [row for row in rows if row.cells["method"] == label]
         if len(group) < 2:
             continue
-        extra = [[] for _ in group]
-        for fn in keys:
-            vals = [fn(r) for r in group]
-            if len(set(vals)) > 1:
-                for e, v in zip(extra, vals):
+        extra: list[list[str]] = [[] for _ in group]
+        for tell in tells:
+            values = [tell(row) for row in group]
+            if len(set(values)) > 1:          # this one separates some of them: keep it
+                for e, v in zip(extra, values):
                     e.append(v)
-            if differs(group, lambda r, _e=dict(zip(map(id, group), extra)): tuple(_e[id(r)])):
+            if len({tuple(e) for e in extra}) == len(group):
                 break
         for row, e in zip(group, extra):
-            e = [x for x in e if x]
-            if e:
-                row.cells["method"] = f"{label} [{', '.join(e)}]"
+            shown = [x for x in e if x]
+            if shown:
+                row.cells["method"] = f"{label} [{', '.join(shown)}]"
     return rows
 
 
