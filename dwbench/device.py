@@ -32,6 +32,19 @@ def resolve_device(name: str = "auto"):
     return torch.device(name)
 
 
+def device_for(device: str, supported: tuple[str, ...], who: str):
+    """The torch device something that can use ``supported`` device types runs on: ``device`` resolved, or the
+    CPU for ``auto`` where it names a type ``who`` cannot use; naming such a type is refused."""
+    import torch
+
+    dev = resolve_device(device)
+    if dev.type != "cpu" and dev.type not in supported:
+        if str(device).lower() == "auto":
+            return torch.device("cpu")
+        raise DwbenchError(f"{who} runs on the CPU only so far (--device {device} is not supported)")
+    return dev
+
+
 def to_device(obj: Any, device) -> Any:
     """``obj`` with every tensor in it (nested tuples, lists, dicts) moved to ``device``."""
     import torch

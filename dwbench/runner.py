@@ -17,6 +17,7 @@ import numpy as np
 
 from . import metrics
 from .data.store import open_store
+from .device import device_for
 from .errors import DwbenchError
 from .methods import Method, get_method
 from .provenance import provenance
@@ -118,7 +119,7 @@ def run(store_path: str | os.PathLike, method: str | Method, *, input: str = "fu
     kind = schedule_kind(input, window)
     options = dict(options or {})
     m = method if isinstance(method, Method) else get_method(method, **options)
-    m.device = _method_device(m, device)
+    m.device = device_for(device, m.devices, f"method {m.name!r}")
     if input not in m.inputs:
         raise DwbenchError(f"method {m.name!r} does not support --input {input} (supports: {', '.join(m.inputs)})")
     store = open_store(store_path)
@@ -254,20 +255,6 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
     (tmp / "schedule.json").write_text(json.dumps({str(n): s.to_dict() for n, s in sorted(schedules.items())}))
     (tmp / "metrics.json").write_text(json.dumps(result, indent=2, default=str) + "\n")
     return result
-
-
-def _method_device(m: Method, device: str):
-    """The torch device ``m`` runs on: ``device`` where the method can use it, the CPU for ``auto`` where not."""
-    import torch
-
-    from .device import resolve_device
-
-    dev = resolve_device(device)
-    if dev.type != "cpu" and dev.type not in m.devices:
-        if str(device).lower() == "auto":
-            return torch.device("cpu")
-        raise DwbenchError(f"method {m.name!r} runs on the CPU only (--device {device} is not supported)")
-    return dev
 
 
 def _source_profile(seq, source: str) -> str | None:

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from .device import resolve_device, to_device
+from .device import device_for, to_device
 from .errors import DwbenchError
 from .provenance import provenance
 
@@ -170,7 +170,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         raise DwbenchError("training folder is not writable", out)
 
     task_cfg = task.config()
-    dev = _task_device(task, device)
+    dev = device_for(device, getattr(task, "devices", ("cpu",)), task.method)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % (2 ** 32))
     model = task.build_model().to(dev)
@@ -281,17 +281,6 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(), "steps": step,
          "final": log[-1] if log else None, "provenance": record["provenance"]}, indent=2, default=str))
     return record
-
-
-def _task_device(task, device: str):
-    """The torch device a training task runs on: ``device`` if the task can use it, the CPU for ``auto`` when it
-    cannot; naming a device the task cannot use is refused."""
-    dev = resolve_device(device)
-    if dev.type != "cpu" and dev.type not in getattr(task, "devices", ("cpu",)):
-        if str(device).lower() == "auto":
-            return torch.device("cpu")
-        raise DwbenchError(f"{task.method} trains on the CPU only so far (--device {device} is not supported)")
-    return dev
 
 
 def _cpu_state(model: torch.nn.Module) -> dict:

@@ -55,16 +55,16 @@ def test_a_cpu_only_method_refuses_a_named_accelerator_and_takes_auto_as_the_cpu
 
 
 def test_training_tasks_declare_their_devices(store, tmp_path, monkeypatch):
+    from dwbench.device import device_for
     from dwbench.methods import make_train_task
-    from dwbench.train import _task_device
 
     dw = make_train_task("densewarper", store, source=SB, input="sparse", interval=1, group_stride=8)
     ada = make_train_task("adafuse", store, source=SB, input="full")
-    monkeypatch.setattr(dwbench.train, "resolve_device", lambda name="auto": torch.device("cuda"))
-    assert _task_device(dw, "cuda").type == "cuda"
-    assert _task_device(ada, "auto").type == "cpu"
+    monkeypatch.setattr(dwbench.device, "resolve_device", lambda name="auto": torch.device("cuda"))
+    assert device_for("cuda", dw.devices, dw.method).type == "cuda"
+    assert device_for("auto", getattr(ada, "devices", ("cpu",)), ada.method).type == "cpu"
     with pytest.raises(DwbenchError, match="CPU only"):
-        _task_device(ada, "cuda")
+        device_for("cuda", getattr(ada, "devices", ("cpu",)), ada.method)
 
 
 def test_cli_refuses_an_absent_device_in_one_line(store, tmp_path):

@@ -31,6 +31,8 @@ if TYPE_CHECKING:  # torch is imported where it is used: reading a params store 
 
 # The official generator's window half-width, in sigmas.
 DEFAULT_TRUNCATE = 3.0
+# Side of a crop box in units of the joints' larger extent (the official code's 1.25).
+CROP_PADDING = 1.25
 # Heatmap side px at which the official decoder constants are given (they scale with the size here).
 OFFICIAL_SIZE = 96
 
@@ -40,7 +42,7 @@ def default_sigma(heatmap_size: int) -> float:
     return float(heatmap_size) / 32.0
 
 
-def crop_boxes(keypoints: np.ndarray, padding: float = 1.25, min_side_px: float = 16.0
+def crop_boxes(keypoints: np.ndarray, padding: float = CROP_PADDING, min_side_px: float = 16.0
                ) -> tuple[np.ndarray, np.ndarray]:
     """Square crop box around each pose's 2D joints.
 
@@ -105,7 +107,12 @@ def heatmap_params(modes: np.ndarray, affine: np.ndarray, sigma: float) -> np.nd
 def _axis_gaussians(centre: np.ndarray, sigma: np.ndarray, size: int, truncate: float | None) -> np.ndarray:
     """(*,) centres and sigmas -> (*, size) float32 ``exp(-(k - centre)^2 / (2 sigma^2))``, k = 0..size-1, zero
     where ``|k - centre| > truncate * sigma``. The product of two cut axes is the square window of the 2-D cut."""
-    k = np.arange(size, dtype=np.float32)
+    return _axis_gaussians_at(centre, sigma, np.arange(size, dtype=np.float32), truncate)
+
+
+def _axis_gaussians_at(centre: np.ndarray, sigma: np.ndarray, k: np.ndarray, truncate: float | None) -> np.ndarray:
+    """:func:`_axis_gaussians` at float32 pixel indices ``k`` (n,) or (*, n): the same float32 operations element
+    by element, so a patch of a heatmap (:func:`_decode_local`) has the bits of the whole render."""
     d = k - centre[..., None]
     g = np.exp(d * d * (-0.5 / (sigma[..., None] * sigma[..., None])))
     if truncate is not None:
@@ -283,16 +290,6 @@ def window_softargmax(vals, inside, px, py, maxval, temperature: float = 0.05, m
     p = e / e.sum(-1, keepdim=True)
     coords = torch.stack([(p * px.to(vals.dtype)).sum(-1), (p * py.to(vals.dtype)).sum(-1)], dim=-1)
     return torch.where((maxval > min_peak)[..., None], coords, torch.zeros_like(coords))
-
-
-def _axis_gaussians_at(centre: np.ndarray, sigma: np.ndarray, k: np.ndarray, truncate: float | None) -> np.ndarray:
-    """:func:`_axis_gaussians` at pixel indices ``k`` (*, n) instead of 0..size-1: the same float32 operations
-    element by element, so the same bits where the two meet."""
-    d = k.astype(np.float32) - centre[..., None]
-    g = np.exp(d * d * (-0.5 / (sigma[..., None] * sigma[..., None])))
-    if truncate is not None:
-        g *= np.abs(d) <= np.float32(truncate) * sigma[..., None]
-    return g
 
 
 def _decode_local(p: np.ndarray, size: int, truncate: float | None):

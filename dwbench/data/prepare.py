@@ -9,7 +9,6 @@ detector's own heatmaps keep their own affine.
 from __future__ import annotations
 
 import dataclasses
-
 import functools
 import os
 from pathlib import Path

@@ -37,13 +37,12 @@ from scipy.signal import lfilter
 
 from ..errors import DwbenchError
 from ..geometry.camera import Camera
+from .heatmaps import CROP_PADDING
 from .self_occlusion import capsule_occlusion, self_occlusion
 from .sequence import Source2D
 from .specs import load_yaml, skeleton, split_action
 
 PREFIX = "synthetic:"
-# The crop side in boxes (dwbench.data.heatmaps.crop_boxes default padding): how wide a heatmap mode is in boxes.
-CROP_PADDING = 1.25
 VERSION_SEP = "@"  # "sb-like@1": a published profile version; a bare name is the newest
 
 
@@ -72,8 +71,7 @@ def canonical_profile(name: str) -> str:
     profiles = _profiles()
     base, version = _split_version(short)
     if version is None:
-        versions = sorted(int(k.partition(VERSION_SEP)[2]) for k in profiles
-                          if k.partition(VERSION_SEP)[0] == base)
+        versions = sorted(v for b, v in map(_split_version, profiles) if b == base and v is not None)
         if versions:
             short = f"{base}{VERSION_SEP}{versions[-1]}"
     if short not in profiles:
@@ -85,12 +83,12 @@ def list_profiles() -> list[str]:
     """Names of the synthetic profiles (without the ``synthetic:`` prefix), sorted: each bare name (its newest
     version) and every versioned name (``sb-like``, ``sb-like@1``, ``sb-like@2``, ...)."""
     names = set(_profiles())
-    return sorted(names | {k.partition(VERSION_SEP)[0] for k in names})
+    return sorted(names | {_split_version(k)[0] for k in names})
 
 
 def profile_version(name: str) -> int:
     """The version of profile ``name`` (the newest for a bare name)."""
-    return int(canonical_profile(name).partition(VERSION_SEP)[2])
+    return _split_version(canonical_profile(name))[1]
 
 
 def profile_params(name: str) -> dict:
@@ -124,14 +122,18 @@ def ar1_noise(rng: np.random.Generator, shape: tuple, axis: int, n_per_tau: floa
     ``n_per_tau`` is the time constant in samples (tau_ms * fps / 1000): the autocorrelation at lag k is
     ``exp(-k / n_per_tau)``.
     """
-    phi = float(np.exp(-1.0 / max(n_per_tau, 1e-9)))
-    b = np.sqrt(1.0 - phi * phi)
     x = rng.standard_normal(shape)
     zshape = list(shape)
     zshape[axis] = 1
+    return _ar1_filter(x, rng.standard_normal(zshape), n_per_tau, axis)
+
+
+def _ar1_filter(x: np.ndarray, w: np.ndarray, n_per_tau: float, axis: int) -> np.ndarray:
+    """Unit-normal innovations ``x`` -> a stationary unit-variance AR(1) along ``axis`` (time constant
+    ``n_per_tau`` samples), started from the unit normal ``w`` (``x``'s shape with 1 along ``axis``). Causal."""
+    phi = float(np.exp(-1.0 / max(n_per_tau, 1e-9)))
     # A stationary start: y[0] = b x[0] + phi w with w ~ N(0, 1) has unit variance.
-    zi = phi * rng.standard_normal(zshape)
-    y, _ = lfilter([b], [1.0, -phi], x, axis=axis, zi=zi)
+    y, _ = lfilter([np.sqrt(1.0 - phi * phi)], [1.0, -phi], x, axis=axis, zi=phi * w)
     return y
 
 
@@ -157,11 +159,16 @@ def draw_events(rng: np.random.Generator, hazard: np.ndarray, mean_frames: float
         (-1 outside events), which lets a caller keep one random draw per event.
     """
     hazard = np.asarray(hazard, dtype=np.float64)
-    T = hazard.shape[-1]
     starts = rng.random(hazard.shape) < hazard
     extra = max(mean_frames - min_frames, 0.0)
     dur = min_frames + (rng.geometric(1.0 / (1.0 + extra), hazard.shape) - 1 if extra > 0 else 0)
-    t = np.arange(T)
+    return _events(starts, dur)
+
+
+def _events(starts: np.ndarray, dur) -> tuple[np.ndarray, np.ndarray]:
+    """Events starting where ``starts`` (*, T) and lasting ``dur`` frames (*, T or a scalar) -> ``active``
+    (*, T) and the frame each active one began (-1 outside events); causal along T."""
+    t = np.arange(starts.shape[-1])
     end = np.maximum.accumulate(np.where(starts, t + dur, 0), axis=-1)
     active = end > t
     start = np.maximum.accumulate(np.where(starts, t, -1), axis=-1)
@@ -419,11 +426,9 @@ def causal_mixed_noise(draws: FrameDraws, lead: tuple, T: int, trail: tuple, n_p
     """Unit-variance noise ``lead + (T,) + trail`` whose ``correlated_fraction`` of the variance is a stationary
     AR(1) process of time constant ``n_per_tau`` frames and the rest white; causal and length-independent."""
     rho = float(np.clip(correlated_fraction, 0.0, 1.0))
-    phi = float(np.exp(-1.0 / max(n_per_tau, 1e-9)))
-    axis = len(lead)
     x = draws.normal(lead, T, trail)
-    zi = phi * draws.once(lambda r, sh: r.standard_normal(sh), tuple(lead) + (1,) + tuple(trail))
-    y, _ = lfilter([np.sqrt(1.0 - phi * phi)], [1.0, -phi], x, axis=axis, zi=zi)
+    w = draws.once(lambda r, sh: r.standard_normal(sh), tuple(lead) + (1,) + tuple(trail))
+    y = _ar1_filter(x, w, n_per_tau, len(lead))
     return np.sqrt(rho) * y + np.sqrt(1.0 - rho) * draws.normal(lead, T, trail)
 
 
@@ -439,11 +444,7 @@ def causal_events(draws: FrameDraws, hazard: np.ndarray, mean_frames: float,
         dur = min_frames + draws.per_frame(lambda r, sh: r.geometric(1.0 / (1.0 + extra), sh), lead, T) - 1
     else:
         dur = np.full(hazard.shape, min_frames)
-    t = np.arange(T)
-    end = np.maximum.accumulate(np.where(starts, t + dur, 0), axis=-1)
-    active = end > t
-    start = np.maximum.accumulate(np.where(starts, t, -1), axis=-1)
-    return active, np.where(active, start, -1)
+    return _events(starts, dur)
 
 
 def image_speed(gt: np.ndarray, box: np.ndarray, fps: float) -> np.ndarray:
@@ -591,10 +592,8 @@ def read_out(modes: np.ndarray, affine: np.ndarray, size: int, sigma: float,
     params = heatmap_params(modes, affine, sigma)
     params[..., :2] = np.clip(params[..., :2], 0.0, size - 1.0)
     coords, peak = decode_store_heatmaps(params, size, truncate)               # (V, T, J, 2) heatmap px
-    V, T, J = coords.shape[:3]
-    inv = invert_affine(np.asarray(affine, dtype=np.float64))
-    uv = apply_affine(inv, coords.astype(np.float64))
-    return uv.astype(np.float32), peak.astype(np.float32), params
+    uv = apply_affine(invert_affine(affine), coords.astype(np.float64))
+    return uv.astype(np.float32), peak, params
 
 
 def action_of_key(key: str) -> str | None:

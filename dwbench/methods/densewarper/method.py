@@ -144,6 +144,13 @@ class DenseWarper(Method):
             parts.append("streaming")
         return "DenseWarper" + (f" ({', '.join(parts)})" if parts else "")
 
+    def _fusion_option(self) -> str:
+        """The ``fusion`` option, checked (the ablations without a checkpoint and the Full references read it)."""
+        fusion = self.options["fusion"]
+        if fusion not in FUSIONS:
+            raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
+        return fusion
+
     # -- model --------------------------------------------------------------------------------
     def model_for(self, schedule, n_joints: int, heatmap_size: int) -> DenseWarperModel:
         if self._model is None:
@@ -151,9 +158,7 @@ class DenseWarper(Method):
                 self._model, self._config = load_densewarper(self.options["checkpoint"], schedule)
                 self._model.ablation = "full"
             else:
-                fusion = self.options["fusion"]
-                if fusion not in FUSIONS:
-                    raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
+                fusion = self._fusion_option()
                 self._model = DenseWarperModel(n_views=schedule.n_views, n_joints=n_joints,
                                                heatmap_size=heatmap_size, lam=float(self.options["lam"]),
                                                fusion=fusion, ablation=self.options["ablation"],
@@ -215,9 +220,7 @@ class DenseWarper(Method):
         if ablation == "full":
             raise DwbenchError(f"{METHOD}: full input needs no warping; its references are --option ablation=none "
                                f"(own heatmaps) or ablation=fusion (epipolar fusion of exact heatmaps)")
-        fusion = self.options["fusion"]
-        if fusion not in FUSIONS:
-            raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
+        fusion = self._fusion_option()
         M = seq.n_views
         out = []
         bs = int(self.options["batch"])
