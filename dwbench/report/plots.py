@@ -99,7 +99,8 @@ def _line_plot(series: dict[str, list[tuple[float, float]]], xlabel: str, ylabel
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    # beside the axes, never over the lines (the series names are long: they say what tells them apart)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     return _save(fig, out)
 
 
