@@ -342,6 +342,17 @@ class SourceHeatmaps:
     truncate: float | None = DEFAULT_TRUNCATE
 
 
+def _pid_alive(pid: str) -> bool:
+    """Whether process ``pid`` (text) still runs (a name that is not a pid counts as gone)."""
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError, OverflowError):
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def _dense_compression() -> dict:
     try:
         return dict(hdf5plugin.Blosc(cname="lz4", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE))
@@ -414,6 +425,7 @@ class StoreWriter:
         self._discard_foreign_parts()
 
     def _discard_foreign_parts(self) -> None:
+        """Remove what is not a complete part with this writer's key (stale partial parts included)."""
         if not self.parts_dir.is_dir():
             return
         for p in sorted(self.parts_dir.iterdir()):
@@ -428,10 +440,12 @@ class StoreWriter:
                 p.unlink() if p.is_file() else shutil.rmtree(p)
 
     def abandon(self) -> None:
-        """After a failed write: drop partial ``.tmp`` parts, and ``<out>.parts/`` if no complete part is left
-        (complete parts stay for the rerun to reuse)."""
-        for p in self.parts_dir.glob("*.tmp"):
-            p.unlink(missing_ok=True)
+        """After a failed write: drop partial parts (this process's, and those of processes that are gone), and
+        ``<out>.parts/`` if no complete part is left (complete parts stay for the rerun to reuse). A partial part
+        of a live process is left alone: a worker orphaned by a killed prepare must not delete the rerun's."""
+        for p in self.parts_dir.glob("*.tmp-*"):
+            if not _pid_alive(p.name.rsplit("-", 1)[1]) or p.name.endswith(f"-{os.getpid()}"):
+                p.unlink(missing_ok=True)
         if self.parts_dir.is_dir() and not any(self.parts_dir.iterdir()):
             self.parts_dir.rmdir()
 
@@ -454,7 +468,7 @@ class StoreWriter:
         if seq.n_views != int(self.attrs["n_views"]):
             raise DwbenchError(f"{seq.name}: {seq.n_views} cameras, the store has {self.attrs['n_views']} views")
         final = self.parts_dir / _part_name(seq.name)
-        tmp = final.with_suffix(".h5.tmp")
+        tmp = final.with_name(f"{final.name}.tmp-{os.getpid()}")   # one per writer: no two share a partial part
         _check_free_space(self.out.parent, _part_bytes(seq, heatmaps or {}))
         try:
             self.parts_dir.mkdir(exist_ok=True)
