@@ -378,6 +378,21 @@ def decode_store_heatmaps(params: np.ndarray, size: int, truncate: float | None 
     coords = np.empty((len(flat), 2), np.float32)
     peak = np.empty(len(flat), np.float32)
     step = chunk * J
+    # one torch thread: how torch splits an elementwise exp across threads changes its last bits, and a store
+    # must be the same bytes whatever --jobs (workers and the main process run different thread counts)
+    n_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _decode_chunks(flat, coords, peak, step, size, truncate)
+    finally:
+        torch.set_num_threads(n_threads)
+    return coords.reshape(lead + (J, 2)), peak.reshape(lead + (J,))
+
+
+def _decode_chunks(flat, coords, peak, step, size, truncate) -> None:
+    """:func:`decode_store_heatmaps` of (N, 2, 4) parameters into ``coords`` (N, 2) and ``peak`` (N,), by chunks."""
+    import torch
+
     for i in range(0, len(flat), step):
         c, m, ok = _decode_local(flat[i:i + step], size, truncate)
         coords[i:i + step], peak[i:i + step] = c, m
@@ -388,4 +403,3 @@ def decode_store_heatmaps(params: np.ndarray, size: int, truncate: float | None 
             with torch.no_grad():
                 c2, m2 = soft_argmax_windowed(torch.from_numpy(hm))
             coords[idx], peak[idx] = c2.numpy()[:, 0], m2.numpy()[:, 0]
-    return coords.reshape(lead + (J, 2)), peak.reshape(lead + (J,))
