@@ -85,6 +85,55 @@ def test_prepare_sigint_says_how_to_resume(reference_store, tmp_path):
     assert differences(snapshot(out), reference_store) == []
 
 
+def test_prepare_sigterm_of_the_process_group_with_workers_stops_cleanly(reference_store, tmp_path):
+    """SIGTERM stops like Ctrl-C; Ctrl-C of a terminal reaches the whole process group, workers included, and
+    only the parent speaks (workers ignore SIGINT: they printed one traceback each)."""
+    import os
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        out = tmp_path / f"s{int(sig)}.h5"
+        proc = subprocess.Popen([sys.executable, "-m", "dwbench.cli", *PREPARE, "--jobs", "2", "--out", str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        _wait_for(lambda: _n_parts(out) >= 2, proc, "2 parts")
+        os.killpg(proc.pid, sig)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "resume" in lines[0], err
+        assert not out.exists()
+    _cli([*PREPARE, "--out", str(out)])
+    assert differences(snapshot(out), reference_store) == []
+
+
+def test_prepare_sigkill_leaves_no_worker_behind(tmp_path):
+    """A SIGKILLed parent cannot clean up: its workers must die with it (PR_SET_PDEATHSIG on Linux)."""
+    import os
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("parent-death signal is Linux-only")
+    out = tmp_path / "s.h5"
+    proc = _start([*PREPARE, "--jobs", "2", "--out", str(out)])
+    _wait_for(lambda: _n_parts(out) >= 1, proc, "1 part")
+    children = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+    assert children, "prepare --jobs 2 runs worker processes"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(Path(f"/proc/{c}").exists() for c in children):
+        time.sleep(0.1)
+    alive = []
+    for c in children:  # a zombie is dead; anything else still runs
+        try:
+            state = Path(f"/proc/{c}/stat").read_text().split(")")[-1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.append(c)
+    for c in alive:
+        os.kill(c, signal.SIGKILL)
+    assert not alive, f"workers {alive} outlived the killed prepare"
+
+
 @pytest.fixture(scope="module")
 def train_store(tmp_path_factory):
     out = tmp_path_factory.mktemp("train") / "t.h5"

@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import DwbenchError
 from ..geometry.camera import project
 from ..provenance import config_hash, provenance
+from .. import interrupts
 from . import specs
 from .heatmaps import (DEFAULT_TRUNCATE, check_truncate, crop_boxes, default_sigma, gt_modes, heatmap_affines,
                        heatmap_params)
@@ -225,7 +226,7 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
               "truncate": truncate, "seed": int(seed), "crop_from": crop_from}
     skel = specs.skeleton("h36m17")
     writer = None
-    with _progress(quiet) as bar, _Workers(workers) as pool:
+    with interrupts.deferred(), _progress(quiet) as bar, _Workers(workers) as pool:
         task = bar.add_task(Path(out).name, total=total, frame_views=0)
 
         def done(frame_views: int) -> None:
@@ -247,9 +248,11 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
                                         key=(seq.name, seq.n_frames * seq.n_views)):
                 writer.adopt_part(name)
                 done(fv)
+            interrupts.check()  # Ctrl-C / SIGTERM stop here, between whole parts
         for name, fv in pool.drain():
             writer.adopt_part(name)
             done(fv)
+            interrupts.check()
     if writer is None:
         raise DwbenchError("no sequences to prepare (check the input folder and the subject filter)")
     return writer.finish()
@@ -274,7 +277,8 @@ class _Workers:
             import multiprocessing as mp
 
             # spawn: a forked child of a process whose torch / OpenMP threads have run can deadlock
-            self.pool = cf.ProcessPoolExecutor(self.n, mp_context=mp.get_context("spawn"))
+            self.pool = cf.ProcessPoolExecutor(self.n, mp_context=mp.get_context("spawn"),
+                                               initializer=interrupts.worker_init)
         return self
 
     def submit(self, fn, *args, key) -> list:
@@ -296,7 +300,11 @@ class _Workers:
             finished, _ = cf.wait(self.pending, return_when=cf.FIRST_COMPLETED)
             for fut in sorted(finished, key=lambda f: self.pending[f]):
                 key = self.pending.pop(fut)
-                fut.result()  # a worker's error (a DwbenchError included) is raised here
+                try:
+                    fut.result()  # a worker's error (a DwbenchError included) is raised here
+                except cf.process.BrokenProcessPool:
+                    raise DwbenchError("a worker process died (killed, or out of memory); rerun the same "
+                                       "command to resume") from None
                 keys.append(key)
         return keys
 

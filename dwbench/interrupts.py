@@ -1,0 +1,69 @@
+"""Ctrl-C and SIGTERM as one clean stop, and worker processes that never outlive or outshout their parent.
+
+Python turns SIGINT into a ``KeyboardInterrupt`` wherever the main thread happens to be, including inside an
+object's finaliser, where it is printed as "Exception ignored" and lost (a prepare interrupted that way ran to
+the end and exited 0). :func:`deferred` instead records the signal and :func:`check` raises it at a point the
+caller chose (between two sequence parts), so a stop is never lost and never lands inside a half-written file.
+SIGTERM is treated as SIGINT, so a killed job cleans up the same way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+
+_pending: list[int] = []
+
+
+def _record(signum, frame) -> None:
+    _pending.append(signum)
+
+
+@contextlib.contextmanager
+def deferred():
+    """Within the block SIGINT and SIGTERM are recorded, not raised; :func:`check` raises them. Outside the
+    main thread (where signals cannot be handled) the block changes nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _record) for s in (signal.SIGINT, signal.SIGTERM)}
+    _pending.clear()
+
+    def restore() -> bool:
+        for s, h in old.items():
+            signal.signal(s, h)
+        stopped = bool(_pending)
+        _pending.clear()
+        return stopped
+
+    try:
+        yield
+    except BaseException:
+        restore()
+        raise
+    if restore():  # a signal after the last check still stops the command
+        raise KeyboardInterrupt
+
+
+def check() -> None:
+    """Raise ``KeyboardInterrupt`` if SIGINT or SIGTERM arrived inside :func:`deferred`."""
+    if _pending:
+        _pending.clear()
+        raise KeyboardInterrupt
+
+
+def worker_init() -> None:
+    """Initializer of worker processes: Ctrl-C and SIGTERM are the parent's to handle (a terminal or a job
+    runner signals the whole process group; workers printed one traceback each, or died under the parent and
+    broke its pool), and on Linux a worker is killed when its parent dies, so a SIGKILLed parent leaves no
+    worker behind."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):  # not Linux: workers end when their queue closes
+        pass
