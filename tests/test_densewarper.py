@@ -148,6 +148,28 @@ def test_training_is_deterministic_and_resumable(store, tmp_path):
     assert np.isfinite(a["log"][-1]["val_mpjpe_mm"])
 
 
+@pytest.mark.parametrize("fusion", ["paper", "official"])
+def test_cached_training_items_are_what_would_be_recomputed(store, tmp_path, fusion):
+    """The in-memory item cache changes nothing: the same batches bit for bit, and the same trained weights with
+    the cache off and with it on over two epochs (the second reads every item from the cache)."""
+    from dwbench.methods.densewarper.method import DenseWarperTask
+
+    opts = {"source": SB, "interval": 1, "group_stride": 4, "fusion": fusion}
+    cached, fresh = DenseWarperTask(store, **opts), DenseWarperTask(store, cache_mb=0, **opts)
+    idx = np.array([2, 0, 1])
+    first, again, recomputed = cached.batch(idx), cached.batch(idx), fresh.batch(idx)
+    assert cached._cache and not fresh._cache
+    for a, b, c in zip(first, again, recomputed):
+        assert torch.equal(a, b) and torch.equal(a, c)
+    train = {"source": SB, "input": "sparse", "interval": 1, "group_stride": 8, "val_stride": 16,
+             "max_val_sequences": 1, "channels": 4, "blocks": 1, "fusion": fusion}
+    runs = [train_method("densewarper", store, tmp_path / str(mb), quiet=True, epochs=2, batch_size=2,
+                         options={**train, "cache_mb": mb}) for mb in (0, 4096)]
+    for k in runs[0]["state_dict"]:
+        assert torch.equal(runs[0]["state_dict"][k], runs[1]["state_dict"][k]), k
+    assert runs[0]["config"] == runs[1]["config"]  # the cache is not a training option
+
+
 @pytest.mark.parametrize("schedule", [{"interval": 6}, {"interval": 12}, {"window": 6}, {"window": 10},
                                       {"window": 12}], ids=lambda s: "-".join(f"{k}{v}" for k, v in s.items()))
 def test_other_intervals_and_windows_train_and_run(tmp_path_factory, store120, schedule):

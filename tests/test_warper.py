@@ -7,22 +7,22 @@ import torch
 
 from dwbench.errors import DwbenchError
 from dwbench.methods.densewarper.model import DenseWarperModel, count_params, flops_per_group
-from dwbench.methods.densewarper.warper import Warper, WarperReference
+from dwbench.methods.densewarper.warper import Warper, WarperReference, WarperStrided
 
 
-def _randomised(J, C, blocks, s, seed=0):
+def _randomised(J, C, blocks, s, seed=0, cls=Warper):
     torch.manual_seed(seed)
     ref = WarperReference(J, C, blocks, offset_stride=s)
     with torch.no_grad():  # offsets of a few px and mixing weights, so sampling is not a copy
         for conv in ref.offset_convs:
             conv.weight.normal_(0, 0.05)
         ref.deform_weight.normal_(0, 0.3)
-    fast = Warper(J, C, blocks, offset_stride=s)
+    fast = cls(J, C, blocks, offset_stride=s)
     fast.load_state_dict(ref.state_dict())
     return ref, fast
 
 
-@pytest.mark.parametrize("cls", [Warper, WarperReference])
+@pytest.mark.parametrize("cls", [Warper, WarperStrided, WarperReference])
 @pytest.mark.parametrize("s", [1, 4])
 def test_untrained_warper_returns_own_heatmap(cls, s):
     torch.manual_seed(1)
@@ -34,10 +34,13 @@ def test_untrained_warper_returns_own_heatmap(cls, s):
         torch.testing.assert_close(w(phi, x), x, atol=2e-6, rtol=0)
 
 
-@pytest.mark.parametrize("s", [1, 4])
-def test_fast_equals_reference(s):
-    ref, fast = _randomised(6, 8, 2, s)
-    x, phi = torch.rand(3, 6, 32, 32), torch.randn(3, 6, 32, 32)
+@pytest.mark.parametrize("cls", [Warper, WarperStrided])
+@pytest.mark.parametrize("s, size", [(1, 32), (4, 32), (4, 30)])
+def test_fast_equals_reference(cls, s, size):
+    """Both fast Warpers (today's and the previous one, the training-step benchmark's reference) against the
+    per-tap reference, in float32 and in gradients; 30 px is not a multiple of the offset stride."""
+    ref, fast = _randomised(6, 8, 2, s, cls=cls)
+    x, phi = torch.rand(3, 6, size, size), torch.randn(3, 6, size, size)
     a, b = ref(phi, x), fast(phi, x)
     assert (a - x).abs().max() > 0.1  # the offsets really move things
     assert (a - b).abs().max() < 1e-5 * max(1.0, a.abs().max().item())

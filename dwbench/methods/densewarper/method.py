@@ -289,6 +289,8 @@ class DenseWarperTask:
         group_stride: use every n-th training group (official 20); val_stride: every n-th test group.
         loss_target: ``target-frame`` (default) or ``own-frame`` (official code's supervision).
         max_val_sequences: validate on at most this many test sequences.
+        cache_mb: keep up to this many MB of training items' heatmaps and fused maps in memory across epochs
+            (0: recompute every time; results are the same either way, so it is not part of the config).
     """
 
     method = METHOD
@@ -299,7 +301,7 @@ class DenseWarperTask:
                  arch: str = "cpu", channels=None, blocks=None, offset_stride=None, fusion: str = "paper",
                  lam=0.5, warp_input: str = "fused", group_stride=20, val_stride=64,
                  loss_target: str = "target-frame",
-                 max_val_sequences=4, **unknown):
+                 max_val_sequences=4, cache_mb=4096, **unknown):
         from ...schedule import make_schedule
 
         if unknown:
@@ -349,6 +351,9 @@ class DenseWarperTask:
         self.val_names = self.store.sequence_names(split="test")[:int(max_val_sequences)] or names[:1]
         self.key = schedule_key(schedule_for(first))
         self._seqs: dict = {}
+        self.cache_mb = float(cache_mb)
+        self._cache: dict = {}
+        self._cache_bytes = 0
 
     def sequence(self, name: str):
         """The store's sequence reader, kept so its small arrays (keypoints, heatmap parameters) are read once."""
@@ -366,18 +371,39 @@ class DenseWarperTask:
     def n_items(self) -> int:
         return len(self.items)
 
-    def batch(self, indices: np.ndarray):
-        by_seq: dict[str, list[Group]] = {}
-        for i in indices:
-            name, g = self.items[int(i)]
-            by_seq.setdefault(name, []).append(g)
-        hs, fused, kps, ws = [], [], [], []
-        for name, groups in by_seq.items():
+    def _cached(self, key, compute):
+        """``compute()``, kept in memory while the cache holds less than ``cache_mb``."""
+        if key in self._cache:
+            return self._cache[key]
+        value = compute()
+        tensors = [v for v in (value if isinstance(value, tuple) else vars(value).values())
+                   if isinstance(v, torch.Tensor)]
+        nbytes = sum(t.untyped_storage().nbytes() for t in tensors)
+        if self._cache_bytes + nbytes <= self.cache_mb * 2 ** 20:
+            self._cache[key] = value
+            self._cache_bytes += nbytes
+        return value
+
+    def _item(self, i: int) -> tuple[torch.Tensor, ...]:
+        """Training item ``i``'s captured heatmaps (M, J, H, W), fused maps (M, M, J, H, W) (a broadcast view for
+        the paper formula, whose map does not depend on the frame), target keypoints and weights; kept in memory
+        up to ``cache_mb`` so that later epochs skip the heatmap reads and the epipolar fusion (the same tensors
+        either way: a cached item is what would be recomputed)."""
+        def compute():
+            name, g = self.items[i]
             seq = self.sequence(name)
-            inp = group_inputs(seq, self.source, groups, self.arch["fusion"], self.arch["lam"])
-            kp, w = target_keypoints(seq, groups, inp.affines, self.size, self.loss_target)
-            hs.append(inp.h), fused.append(inp.fused), kps.append(torch.from_numpy(kp)), ws.append(torch.from_numpy(w))
-        return torch.cat(hs), torch.cat(fused), torch.cat(kps), torch.cat(ws)
+            inp = group_inputs(seq, self.source, [g], self.arch["fusion"], self.arch["lam"])
+            kp, w = target_keypoints(seq, [g], inp.affines, self.size, self.loss_target)
+            fused = inp.fused[0]
+            if self.arch["fusion"] == "paper":  # keep one map per view, not its M broadcast copies
+                fused = fused[:, :1].clone().expand_as(fused)
+            return inp.h[0], fused, torch.from_numpy(kp[0]), torch.from_numpy(w[0])
+
+        return self._cached(("train", i), compute)
+
+    def batch(self, indices: np.ndarray):
+        items = [self._item(int(i)) for i in indices]
+        return tuple(torch.stack(parts) for parts in zip(*items))
 
     def loss(self, model: DenseWarperModel, batch) -> torch.Tensor:
         from ...data.heatmaps import soft_argmax_windowed
@@ -400,7 +426,8 @@ class DenseWarperTask:
             groups = [groups[i] for i in spread_indices(len(groups), self.val_stride)]
             for i in range(0, len(groups), 8):
                 chunk = groups[i:i + 8]
-                inp = group_inputs(seq, self.source, chunk, self.arch["fusion"], self.arch["lam"])
+                inp = self._cached(("val", name, i), lambda: group_inputs(seq, self.source, chunk,
+                                                                          self.arch["fusion"], self.arch["lam"]))
                 dev = model_device(model)
                 pred = decode_targets(model(inp.h.to(dev), inp.fused.to(dev)), chunk, inp.affines, seq.cameras)
                 gt = seq.gt3d[output_frames_of(chunk)]

@@ -12,9 +12,11 @@ import torch.nn as nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from ...errors import DwbenchError
-from .warper import DILATIONS, Warper, WarperReference
+from .warper import DILATIONS, Warper, WarperReference, WarperStrided
 
 FUSIONS = ("paper", "official")
+#: implementations of one Warper (same parameters, same output to float rounding)
+WARPER_IMPLS = {"fast": Warper, "strided": WarperStrided, "reference": WarperReference}
 ABLATIONS = ("none", "fusion", "full")
 
 
@@ -28,7 +30,8 @@ class DenseWarperModel(nn.Module):
         channels, blocks, dilations, offset_stride: Warper architecture (:class:`~.warper.WarperParams`).
         lam: λ of the paper's fusion (used by whoever builds the fused maps: ``fusion.fuse_paper``).
         fusion: ``"paper"`` or ``"official"`` (which fused maps the model is trained on).
-        warper_impl: ``"fast"`` (:class:`~.warper.Warper`) or ``"reference"``.
+        warper_impl: ``"fast"`` (:class:`~.warper.Warper`), ``"strided"`` (:class:`~.warper.WarperStrided`, the
+            previous fast version: the training-step benchmark's reference) or ``"reference"`` (per tap).
         ablation: ``"none"`` (replicated heatmaps), ``"fusion"`` (fused maps, no warper), ``"full"``.
         warp_input: which heatmap the deformable warps move: ``"fused"`` (default: Ĥ_v^n, so an untrained Warper
             returns the fusion-only result and training starts from it) or ``"own"`` (the view's captured
@@ -41,9 +44,9 @@ class DenseWarperModel(nn.Module):
                  warper_impl: str = "fast", ablation: str = "full", dilations: tuple[int, ...] = DILATIONS,
                  warp_input: str = "fused"):
         super().__init__()
-        if fusion not in FUSIONS or ablation not in ABLATIONS or warper_impl not in ("fast", "reference"):
+        if fusion not in FUSIONS or ablation not in ABLATIONS or warper_impl not in WARPER_IMPLS:
             raise DwbenchError(f"DenseWarperModel: fusion in {FUSIONS}, ablation in {ABLATIONS}, warper_impl in "
-                               f"('fast', 'reference'); got {fusion!r}, {ablation!r}, {warper_impl!r}")
+                               f"{tuple(WARPER_IMPLS)}; got {fusion!r}, {ablation!r}, {warper_impl!r}")
         if n_views < 2:
             raise DwbenchError(f"DenseWarperModel: need at least 2 views, got {n_views}")
         self.n_views, self.n_joints, self.heatmap_size = n_views, n_joints, heatmap_size
@@ -51,7 +54,7 @@ class DenseWarperModel(nn.Module):
         if warp_input not in ("fused", "own"):
             raise DwbenchError(f"DenseWarperModel: warp_input must be 'fused' or 'own', got {warp_input!r}")
         self.warp_input = warp_input
-        cls = Warper if warper_impl == "fast" else WarperReference
+        cls = WARPER_IMPLS[warper_impl]
         self.warpers = nn.ModuleList(cls(n_joints, channels, blocks, dilations, offset_stride)
                                      for _ in range(n_views * (n_views - 1)))
 

@@ -19,11 +19,13 @@ starts from the fusion-free own heatmap.
 offsets predicted there with dilations ``max(1, round(d / s))`` (the same reach in heatmap px) and
 upsampled bilinearly to the heatmap size (offsets stay in heatmap px).
 
-Two implementations share one parameter set (:class:`WarperParams`): :class:`WarperReference` (per branch,
-per tap, as the official code) and :class:`Warper` (per branch, all 9 taps of every joint in one
-``grid_sample`` read straight from the offset conv's output, whose weights are pre-permuted and scaled so
-it emits the normalised grid; the branch mean folded into the deformable weights). Stacking the five
-branches into a single ``grid_sample`` call was measured slower: it needs a full copy of the grid.
+Implementations share one parameter set (:class:`WarperParams`): :class:`WarperReference` (per branch,
+per tap, as the official code), :class:`Warper` (per branch, all 9 taps of every joint in one
+``grid_sample`` on a contiguous grid emitted by the offset conv and two upsampling matmuls; the branch mean
+folded into the deformable weights) and :class:`WarperStrided`, the previous fast version kept as the
+reference of the training-step benchmark. Stacking the five branches, or the 12 temporal modes, into one
+``grid_sample`` call was measured slower on CPU: the grid of 12 modes (240 MB per branch at batch 4) no
+longer stays in cache (benchmarks/train_step.py).
 """
 
 from __future__ import annotations
@@ -129,6 +131,87 @@ class WarperReference(WarperParams):
 
 class Warper(WarperParams):
     """Fast Warper, same parameters and output as :class:`WarperReference` (to float rounding).
+
+    Per branch: the offset conv's weights are permuted and scaled at call time so that it emits, per joint and
+    tap, normalised ``(x, y)`` grid offsets; the upsampling to heatmap resolution (``offset_stride > 1``) is
+    two matmuls that leave the grid in ``grid_sample``'s own contiguous ``(B*J, 9*H, W, 2)`` layout with the
+    undeformed taps added out of place. :class:`WarperStrided` fed ``grid_sample`` a strided view and added
+    the taps in place on a view, which cost full-size layout copies forward and backward (a third of a
+    training step) and a slower strided read. One ``grid_sample`` per branch for all joints and taps, then one
+    (J, 9J) matmul per branch with the branch mean folded into the weights.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._base_cache: dict = {}
+        self._up_cache: dict = {}
+        self._rep_cache: dict = {}
+
+    def _upsampler(self, h: int, w: int, H: int, W: int, device, dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        """``F.interpolate``'s bilinear weights (``align_corners=False``) as (H, h) and, for interleaved
+        ``(x, y)`` pairs, ``kron(U_w, I_2)^T`` (2w, 2W)."""
+        key = (h, w, H, W, device, dtype)
+        if key not in self._up_cache:
+            def lin(n_in: int, n_out: int) -> torch.Tensor:  # (n_out, n_in) rows = F.interpolate weights
+                eye = torch.eye(n_in, dtype=dtype, device=device)[None]
+                return F.interpolate(eye, size=n_out, mode="linear", align_corners=False)[0].T.contiguous()
+            kron = torch.kron(lin(w, W), torch.eye(2, dtype=dtype, device=device)).T.contiguous()
+            self._up_cache = {key: (lin(h, H), kron)}
+        return self._up_cache[key]
+
+    def _base(self, H: int, W: int, device, dtype) -> torch.Tensor:
+        """Normalised undeformed grid (D, 9, H, W, 2) as ``(x, y)`` for every branch."""
+        key = (H, W, device, dtype)
+        if key not in self._base_cache:
+            scale = torch.tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)], dtype=dtype, device=device)
+            self._base_cache = {key: torch.stack([tap_base(3, 3, H, W, d, d, device, dtype).flip(-1) * scale - 1.0
+                                                  for d in self.dilations])}
+        return self._base_cache[key]
+
+    def grid(self, o: torch.Tensor, i: int, H: int, W: int) -> torch.Tensor:
+        """Sampling grid (N, 9*H, W, 2) of branch ``i`` from offsets ``o`` (N, 9, 2, h, w) in normalised
+        ``(x, y)`` units at the pooled resolution: upsampled along h (small batched matmul), laid out
+        ``(x, y)``-last (a copy of a quarter of the grid), upsampled along w with the undeformed taps added in
+        the same matmul (``addmm``), so the full-size grid is written once."""
+        N, _, _, h, w = o.shape
+        base = self._base(H, W, o.device, o.dtype)[i]                                  # (9, H, W, 2)
+        if self.offset_stride == 1:
+            return (o.permute(0, 1, 3, 4, 2) + base).reshape(N, 9 * H, W, 2)
+        Uh, KwT = self._upsampler(h, w, H, W, o.device, o.dtype)
+        t = (Uh @ o.view(N * 18, h, w)).view(N, 9, 2, H, w).permute(0, 1, 3, 4, 2)     # (N, 9, H, w, 2)
+        key = ("rep", i, N, H, W, o.device, o.dtype)
+        if key not in self._rep_cache:  # the taps repeated for the batch: addmm adds them while it writes
+            self._rep_cache = {k: v for k, v in self._rep_cache.items() if k[2:] == key[2:]}
+            self._rep_cache[key] = base.expand(N, 9, H, W, 2).reshape(N * 9 * H, 2 * W)
+        return torch.addmm(self._rep_cache[key], t.reshape(N * 9 * H, 2 * w), KwT).view(N, 9 * H, W, 2)
+
+    def forward(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Φ (B, J, H, W) fused − own, x (B, J, H, W) own heatmap -> warped heatmap (B, J, H, W)."""
+        self._check(phi, x)
+        B, J, H, W = x.shape
+        D = len(self.dilations)
+        f = self.pooled_features(phi)
+        h, w = f.shape[-2:]
+        # official channel j*18 + 2k + c (c: 0 = dy, 1 = dx) -> j*18 + 2k + c' (c': 0 = x, 1 = y), scaled to
+        # grid_sample's normalised units
+        scale = x.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)]).view(1, 1, 2, 1, 1, 1)
+        src = x.reshape(B * J, 1, H, W)
+        out = None
+        for i, (conv, wd) in enumerate(zip(self.offset_convs, self.deform_weight)):
+            wo = (conv.weight.view(J, 9, 2, *conv.weight.shape[1:]).flip(2) * scale).view_as(conv.weight)
+            o = F.conv2d(f, wo, padding=conv.padding, dilation=conv.dilation)           # (B, J*9*2, h, w)
+            grid = self.grid(o.view(B * J, 9, 2, h, w), i, H, W)
+            smp = F.grid_sample(src, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+            # (B*J, 1, 9*H, W) = (B, J_in*9, H*W); bmm on the expanded weight (a broadcast matmul copied smp
+            # twice in its backward)
+            y = torch.bmm((wd / D).reshape(1, J, J * 9).expand(B, -1, -1), smp.view(B, J * 9, H * W))
+            out = y if out is None else out + y
+        return out.view(B, J, H, W)
+
+
+class WarperStrided(WarperParams):
+    """The previous fast Warper (until 0.x of issue 13), kept as the reference of the training-step benchmark
+    and its tests: same parameters and output as :class:`Warper`, about 1.5x slower to train.
 
     The offset convs' output channels are permuted (and scaled) at call time so they emit, per joint,
     normalised ``(x, y)`` grid offsets directly; the undeformed tap grid is added in place, and each
