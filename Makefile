@@ -20,6 +20,7 @@ demo: $(STAMP)
 	$(BIN)/dwbench demo --out demo_out
 
 test: $(STAMP)
+	$(BIN)/ruff check dwbench tests benchmarks    # lint (pyproject.toml [tool.ruff]) before the tests
 	$(BIN)/python -m pytest
 
 clean:

@@ -133,7 +133,8 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
     def score(kind: str) -> dict:
         means = {a: float(np.nanmean(np.concatenate(r[kind]))) for a, r in per_action.items()}
         return {"avg": round(float(np.mean(list(means.values()))), 2),
-                "all": round(float(np.nanmean(np.concatenate([np.concatenate(r[kind]) for r in per_action.values()]))), 2),
+                "all": round(float(np.nanmean(np.concatenate([np.concatenate(r[kind])
+                                                              for r in per_action.values()]))), 2),
                 "per_action": {a: round(m, 1) for a, m in sorted(means.items())}}
 
     ratios = np.concatenate(ratio_at_truth) if ratio_at_truth else np.zeros(0)
@@ -170,7 +171,8 @@ def main(profiles, quick, frames, subject, seed, only_actions, motion):
     if not (motion / f"{subject}.npz").exists():
         sys.exit(f"no motion for {subject} under {motion}")
     n = 300 if quick else frames
-    results = [calibrate(p, subject, seed, n, motion, only_actions=tuple(only_actions)) for p in (profiles or [q for q in list_profiles() if "@" not in q])]
+    profiles = profiles or [q for q in list_profiles() if "@" not in q]
+    results = [calibrate(p, subject, seed, n, motion, only_actions=tuple(only_actions)) for p in profiles]
     print(json.dumps(results if len(results) > 1 else results[0], indent=2))
 
 

@@ -21,7 +21,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 H36M_TEST_FRAMES = 59527 + 58325  # S9 + S11 at 50 Hz (../shared/data/h36m_motion/README.md)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
 import torch
@@ -55,7 +54,7 @@ def main() -> None:
     for name, widths in (("cpu", CPU_WIDTHS), ("official", OFFICIAL_WIDTHS)):
         net = ViewWeightNet(widths).eval()
         with torch.no_grad():
-            res[f"weightnet_{name}_ms_per_frame"] = best_ms(lambda: net(hm[None], cons, maxv), repeats)
+            res[f"weightnet_{name}_ms_per_frame"] = best_ms(lambda net=net: net(hm[None], cons, maxv), repeats)
         res[f"weightnet_{name}_params"] = count_parameters(net)
         res[f"weightnet_{name}_gmac_per_frame"] = weightnet_macs(widths, size, 4, 17) / 1e9
     net = ViewWeightNet(CPU_WIDTHS).train()

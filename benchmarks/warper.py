@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import torch
 
@@ -38,7 +37,7 @@ def bench(channels: int, blocks: int, offset_stride: int, batch: int, joints: in
     for _ in range(repeats):  # interleave so a load spike hits both
         for name, m in (("ref", ref), ("fast", fast)):
             with torch.no_grad():
-                times[name] = min(times[name], best_ms(lambda: m(phi, x), 1))
+                times[name] = min(times[name], best_ms(lambda m=m: m(phi, x), 1))
     res["forward_ms_ref"], res["forward_ms_fast"] = times["ref"], times["fast"]
     res["speedup_forward"] = times["ref"] / times["fast"]
     if backward:

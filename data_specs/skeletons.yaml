@@ -7,6 +7,11 @@ h36m17:
   left: [4, 5, 6, 11, 12, 13]
   right: [1, 2, 3, 14, 15, 16]
   root: 0
+  # The same joints under other toolkits' names, in the same order (a join by name needs them):
+  # mmpose's Human3.6M dataset (configs/_base_/datasets/h36m.py, keypoint_info).
+  aliases:
+    mmpose: [root, right_hip, right_knee, right_foot, left_hip, left_knee, left_foot, spine, thorax, neck_base,
+             head, left_shoulder, left_elbow, left_wrist, right_shoulder, right_elbow, right_wrist]
 # Human3.6M full 32-joint mocap skeleton (VideoPose3D common/h36m_dataset.py parents).
 h36m32:
   parents: [-1, 0, 1, 2, 3, 4, 0, 6, 7, 8, 9, 0, 11, 12, 13, 14, 12, 16, 17, 18, 19, 20, 19, 22, 12, 24, 25, 26, 27, 28, 27, 30]

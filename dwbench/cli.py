@@ -13,6 +13,7 @@ import click
 
 from .device import DEVICES
 from .errors import DwbenchError
+from .run_spec import INPUTS, OUTPUTS, RunSpec
 
 
 class _Group(click.Group):
@@ -125,22 +126,28 @@ Example:
   dwbench run --store runs/sample.h5 --method interp-slerp --input sync --interval 1 --out runs/slerp1""")
 @click.option("--store", "store", required=True, type=click.Path(), help="The store (dwbench prepare).")
 @click.option("--method", required=True, type=_MethodChoice(), help="Registered method.")
-@click.option("--input", "input_", type=click.Choice(["full", "sparse", "sync"]), default="full",
+@click.option("--input", "input_", type=click.Choice(INPUTS), default=RunSpec.input,
               show_default=True, help="Input regime: all views every frame, interleaved views, or synchronised.")
-@click.option("--interval", type=COUNT, default=1, show_default=True, help="Frames K between capture slots.")
-@click.option("--window", type=COUNT, default=None, help="Non-uniform window X (with --input sparse).")
-@click.option("--source", default="gt", show_default=True, help="2D source in the store (gt, cpn, ...).")
-@click.option("--split", default="test", show_default=True, help="Split whose sequences are run.")
-@click.option("--eval-stride", type=COUNT, default=1, show_default=True, help="Score every N-th group only.")
+@click.option("--interval", type=COUNT, default=RunSpec.interval, show_default=True,
+              help="Frames K between capture slots.")
+@click.option("--window", type=COUNT, default=RunSpec.window, help="Non-uniform window X (with --input sparse).")
+@click.option("--source", default=RunSpec.source, show_default=True, help="2D source in the store (gt, cpn, ...).")
+@click.option("--split", default=RunSpec.split, show_default=True, help="Split whose sequences are run.")
+@click.option("--eval-stride", type=COUNT, default=RunSpec.eval_stride, show_default=True,
+              help="Score every N-th group only.")
 @click.option("--fill", type=click.Choice(["hold", "linear"]), default=None,
               help="Sparse triangulation: hold each view's last 2D, or interpolate it.")
 @click.option("--checkpoint", type=click.Path(), default=None, help="model.pt of a learned method.")
-@click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Method option (repeatable).")
-@click.option("--seed", type=SEED, default=0, show_default=True, help="Schedule seed (nonuniform, jitter, drop).")
-@click.option("--output", type=click.Choice(["capture", "every-frame"]), default="capture", show_default=True,
+@click.option("--option", "option", multiple=True, metavar="KEY=VALUE",
+              help="Method option (repeatable); `dwbench options METHOD` lists them.")
+@click.option("--seed", type=SEED, default=RunSpec.seed, show_default=True,
+              help="Schedule seed (nonuniform, jitter, drop).")
+@click.option("--output", type=click.Choice(OUTPUTS), default=RunSpec.output, show_default=True,
               help="Output (and score) at capture frames, or at every frame.")
-@click.option("--jitter-ms", type=NON_NEGATIVE, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
-@click.option("--drop", type=PROBABILITY, default=0.0, show_default=True, help="Probability a capture is lost.")
+@click.option("--jitter-ms", type=NON_NEGATIVE, default=RunSpec.jitter_ms, show_default=True,
+              help="Capture-time jitter sigma (ms).")
+@click.option("--drop", type=PROBABILITY, default=RunSpec.drop, show_default=True,
+              help="Probability a capture is lost.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder to create.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
@@ -150,9 +157,10 @@ def run_cmd(store, method, input_, interval, window, source, split, eval_stride,
     """Run a METHOD on a store's split and write predictions, schedule and metrics to --out."""
     from .runner import method_options, run
 
-    m = run(store, method, input=input_, interval=interval, window=window, source=source, split=split, out=out,
-            eval_stride=eval_stride, seed=seed, output=output, jitter_ms=jitter_ms, drop=drop,
-            options=method_options(option, fill=fill, checkpoint=checkpoint), progress=not quiet, device=device)
+    spec = RunSpec(input=input_, interval=interval, window=window, source=source, split=split,
+                   eval_stride=eval_stride, seed=seed, output=output, jitter_ms=jitter_ms, drop=drop)
+    m = run(store, method, out=out, spec=spec, options=method_options(option, fill=fill, checkpoint=checkpoint),
+            progress=not quiet, device=device)
     click.echo(f"{m['label']} ({m['input_type']}, interval {m['interval']}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
                f"avg over {len(m['mpjpe_mm']['per_action'])} actions, {m['n_frames']} frames -> {out}")
 
@@ -204,8 +212,8 @@ def _prepare_options(f):
     f = click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of synthetic sources.")(f)
     f = click.option("--truncate", default="3", show_default=True, help="Cut each heatmap Gaussian to a window "
                      "of +-N sigma (3 = the official generator's), or 'none' for whole Gaussians.")(f)
-    f = click.option("--sigma", type=_Finite(0.0, 256.0, min_open=True), default=None, help="Heatmap Gaussian sigma, heatmap px "
-                     "[default: heatmap size / 32, i.e. 2 at 64]")(f)
+    f = click.option("--sigma", type=_Finite(0.0, 256.0, min_open=True), default=None,
+                     help="Heatmap Gaussian sigma, heatmap px [default: heatmap size / 32, i.e. 2 at 64]")(f)
     f = click.option("--crop-from", type=click.Choice(["gt", "source"]), default="gt", show_default=True,
                      help="Crop box around the GT joints (official) or around each source's own 2D joints.")(f)
     f = click.option("--crop", "crop_size", type=COUNT, default=256, show_default=True,
@@ -262,7 +270,9 @@ Example:
 @_prepare_options
 @click.option("--motion-dir", required=True, type=click.Path(file_okay=False), help="Folder of S<k>.npz files.")
 @click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S1,S9 [default: all files].")
-@click.option("--rig", default="h36m", show_default=True, help="Camera rig the motion is seen by: h36m (per-subject real cameras), 3dhp (MPI-INF-3DHP cameras 0, 2, 7, 8) or a camera.calibration file.")
+@click.option("--rig", default="h36m", show_default=True,
+              help="Camera rig the motion is seen by: h36m (per-subject real cameras), 3dhp (MPI-INF-3DHP cameras "
+                   "0, 2, 7, 8) or a camera.calibration file.")
 @click.option("--max-frames", type=COUNT, default=None, help="Keep only the first N frames of each sequence.")
 @click.option("--skip-outside", is_flag=True, help="Leave out (with a warning) sequences with a joint outside "
               "an image, instead of stopping.")
@@ -367,7 +377,8 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--seed", type=SEED, default=None, help="Random seed (default 0).")
 @click.option("--width", default=None, help="Network width (adafuse: cpu, official or conv,feat,dist,mlp...).")
 @click.option("--loss", default=None, help="Training loss (adafuse: mse or smooth2d).")
-@click.option("--option", "option", multiple=True, metavar="KEY=VALUE", help="Training option (repeatable).")
+@click.option("--option", "option", multiple=True, metavar="KEY=VALUE",
+              help="Training option (repeatable); `dwbench options METHOD` lists them.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
               help="Where the model trains (auto: CUDA when present; methods without device support use the CPU).")
@@ -378,32 +389,65 @@ def train_cmd(method, store, source, input_, interval, epochs, max_steps, val_ev
     from .methods import train_method
     from .runner import method_options
 
-    rec = train_method(method, store, out, quiet=quiet, device=device, epochs=epochs, max_steps=max_steps, val_every=val_every,
-                       batch_size=batch_size, lr=lr, seed=seed, options=method_options(option, source=source, input=input_,
-                                                                interval=interval, width=width, loss=loss))
+    options = method_options(option, source=source, input=input_, interval=interval, width=width, loss=loss)
+    rec = train_method(method, store, out, quiet=quiet, device=device, epochs=epochs, max_steps=max_steps,
+                       val_every=val_every, batch_size=batch_size, lr=lr, seed=seed, options=options)
     last = rec["log"][-1] if rec["log"] else {}
     val = {k: round(v, 3) for k, v in last.items() if k.startswith("val_") and isinstance(v, float)}
-    click.echo(f"trained {method}: {last.get('step', 0)} steps, loss {last.get('loss', float('nan')):.4g} {val} -> {out}")
+    loss_now = last.get("loss", float("nan"))
+    click.echo(f"trained {method}: {last.get('step', 0)} steps, loss {loss_now:.4g} {val} -> {out}")
 
 
 def _echo_sweep(result: dict) -> None:
+    """The sweep's summary; exit status 1 when a job failed (finished cells stay reusable: rerun, or rerun with
+    --retry-failed once the cause is fixed)."""
     counts = ", ".join(f"{n} {k}" for k, n in sorted(result["counts"].items()))
     click.echo(f"cells: {counts}; report {result['report'][0]}; index {result['index']}")
     for log in result["failed"]:
         click.echo(f"failed: see {log}", err=True)
+    if result["failed"]:
+        click.echo(f"dwbench: {len(result['failed'])} job(s) failed; fix the cause and rerun with --retry-failed",
+                   err=True)
+        sys.exit(1)
 
 
 def _sweep_options(f):
     """Executor options shared by ``sweep`` and ``reproduce``."""
     f = click.option("--retry-failed", is_flag=True, help="Rerun the cells that failed before (FAILED marker).")(f)
-    f = click.option("--max-parallel", type=click.IntRange(1, 1024), default=None, help="At most this many CPUs busy at once "
-                     "[default: os.cpu_count()].")(f)
+    f = click.option("--max-parallel", type=click.IntRange(1, 1024), default=None,
+                     help="At most this many CPUs busy at once [default: os.cpu_count()].")(f)
     f = click.option("--address", default=None, help="Existing Ray cluster (ray executor); default: a local "
                      "Ray started for the sweep, loopback only.")(f)
     f = click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
                      help="Process pool on this machine, or Ray tasks (pip install -e .[ray]).")(f)
     f = click.option("--quiet", is_flag=True, help="No progress bar.")(f)
     return f
+
+
+@cli.command("options", epilog="""\b
+Examples:
+  dwbench options densewarper
+  dwbench options            # every method""")
+@click.argument("methods", nargs=-1)
+def options_cmd(methods):
+    """List each METHOD's run options (--option of `dwbench run`) and training options (of `dwbench train`)."""
+    from .methods import METHODS, available
+    from .options import describe
+
+    names = available()
+    for name in methods:
+        if name not in names:
+            raise DwbenchError(f"unknown method {name!r} (available: {', '.join(names)})")
+    for name in methods or names:
+        cls = METHODS[name]
+        click.echo(f"{name}: {cls.label} (--input {', '.join(cls.inputs)})")
+        click.echo("  run options:" if cls.option_spec() else "  run options: none")
+        for line in describe(cls.option_spec()):
+            click.echo("  " + line)
+        if cls.learned:
+            click.echo("  training options (dwbench train --option):")
+            for line in describe(cls.TRAIN_OPTIONS):
+                click.echo("  " + line)
 
 
 @cli.command("sweep", epilog="""\b
@@ -438,7 +482,8 @@ seconds scaled by (default steps / 4).""")
 @click.option("--store", "store", required=True, type=click.Path(exists=True, dir_okay=False), help="The store.")
 @click.option("--out", type=click.Path(file_okay=False), default="reproduce", show_default=True,
               help="Sweep folder.")
-@click.option("--quick", is_flag=True, help="4 training steps, about 300 scored test frames a cell (minutes, not hours).")
+@click.option("--quick", is_flag=True,
+              help="4 training steps, about 300 scored test frames a cell (minutes, not hours).")
 @click.option("--methods", default=None, help="Comma-separated methods to keep [default: every registered one].")
 @_sweep_options
 def reproduce_cmd(store, out, quick, methods, executor, address, max_parallel, retry_failed, quiet):

@@ -1,7 +1,7 @@
 """``dwbench run``: one method on one store under one input regime, scored, written as a run folder.
 
-The run folder (dwbench/INTERFACES.md, "Run folder") is written into a hidden temporary folder beside ``out`` and renamed
-onto ``out`` at the end, so ``out`` is either a complete run or absent.
+The run folder (dwbench/INTERFACES.md, "Run folder") is written into a hidden temporary folder beside ``out`` and
+renamed onto ``out`` at the end, so ``out`` is either a complete run or absent.
 """
 
 from __future__ import annotations
@@ -21,21 +21,13 @@ from .device import device_for
 from .errors import DwbenchError
 from .methods import Method, get_method
 from .provenance import provenance
-from .schedule import Schedule, make_schedule, spread_indices
+from .run_spec import INPUTS, RunSpec, schedule_kind  # noqa: F401  (schedule_kind: part of this module's API)
+from .schedule import Schedule, spread_indices
 
-INPUTS = ("full", "sparse", "sync")
+#: metrics.json's layout version (data_specs/metrics.schema.json)
+METRICS_SCHEMA_VERSION = 1
 # metrics.json key -> per-frame metric; all root-relative ones use the store's root joint.
 METRIC_KEYS = ("mpjpe_mm", "mpjpe_abs_mm", "p_mpjpe_mm", "n_mpjpe_mm", "mpjve_mm", "pck150", "auc")
-
-
-def schedule_kind(input: str, window: int | None) -> str:
-    """The schedule kind of an ``--input`` regime: full -> full, sparse -> interleaved (nonuniform with a
-    window), sync -> sync."""
-    if input not in INPUTS:
-        raise DwbenchError(f"unknown input {input!r} (known: {', '.join(INPUTS)})")
-    if window is not None and input != "sparse":
-        raise DwbenchError(f"--window applies to --input sparse only, not {input!r}")
-    return {"full": "full", "sync": "sync"}.get(input, "interleaved" if window is None else "nonuniform")
 
 
 def frame_metrics(pred: np.ndarray, gt: np.ndarray, frames: np.ndarray, root: int = 0) -> dict[str, np.ndarray]:
@@ -88,53 +80,45 @@ def _progress(enabled: bool):
                     console=Console(stderr=True), transient=True)
 
 
-def run(store_path: str | os.PathLike, method: str | Method, *, input: str = "full", interval: int = 1,
-        window: int | None = None, source: str = "gt", split: str = "test", out: str | os.PathLike,
-        eval_stride: int = 1, seed: int = 0, output: str = "capture", jitter_ms: float = 0.0, drop: float = 0.0,
-        options: dict[str, Any] | None = None, progress: bool = False, device: str = "cpu") -> dict[str, Any]:
-    """Run ``method`` on every sequence of ``split`` and write the run folder ``out``.
+def run(store_path: str | os.PathLike, method: str | Method, *, out: str | os.PathLike,
+        spec: RunSpec | None = None, options: dict[str, Any] | None = None, progress: bool = False,
+        device: str = "cpu", **spec_fields: Any) -> dict[str, Any]:
+    """Run ``method`` on every sequence of the spec's split and write the run folder ``out``.
 
     Args:
         store_path: the store (``dwbench prepare``).
         method: a registered method name (built with ``options``) or a :class:`Method` instance.
-        input: ``full``, ``sparse`` or ``sync`` (:func:`schedule_kind`).
-        interval: K, frames between capture slots; window: X for nonuniform sparse input.
-        source: the 2D source of the store; split: ``train``/``test``/``other``.
         out: the run folder to create (its parent must exist; it must not exist or be empty).
-        eval_stride: score the outputs of every N-th group only (recorded).
-        seed, output, jitter_ms, drop: schedule parameters (:func:`dwbench.schedule.make_schedule`).
-        options: method options (``fill``, ``checkpoint``, ...).
-        progress: show a progress bar over sequences on stderr.
+        spec: the schedule and scoring (:class:`dwbench.run_spec.RunSpec`); or give its fields as keywords
+            (``input="sparse", interval=6, eval_stride=16, ...``).
+        options: method options (``--option``), checked by the method.
+        progress: draw a progress bar.
         device: where a torch method runs (``auto``, ``cpu``, ``cuda``, ``mps``); a method that runs on the CPU
             only takes ``auto`` (as the CPU) or ``cpu``. Recorded in metrics.json.
 
     Returns:
         the metrics dict written to ``out/metrics.json``.
     """
+    if spec is not None and spec_fields:
+        raise DwbenchError(f"run: give a spec or its fields, not both ({', '.join(sorted(spec_fields))})")
+    spec = spec or RunSpec(**spec_fields)
     out = Path(out)
-    if int(interval) != interval or interval < 1:
-        raise DwbenchError(f"--interval must be a whole number of frames >= 1, got {interval}")
-    if int(eval_stride) != eval_stride or eval_stride < 1:
-        raise DwbenchError(f"--eval-stride must be >= 1, got {eval_stride}")
-    kind = schedule_kind(input, window)
     options = dict(options or {})
     m = method if isinstance(method, Method) else get_method(method, **options)
     m.device = device_for(device, m.devices, f"method {m.name!r}")
-    if input not in m.inputs:
-        raise DwbenchError(f"method {m.name!r} does not support --input {input} (supports: {', '.join(m.inputs)})")
+    if spec.input not in m.inputs:
+        raise DwbenchError(f"method {m.name!r} does not support --input {spec.input} "
+                           f"(supports: {', '.join(m.inputs)})")
     store = open_store(store_path)
     try:
-        names = store.sequence_names(split=split)
+        names = store.sequence_names(split=spec.split)
         if not names:
-            raise DwbenchError(f"no sequence in split {split!r}", store.path)
+            raise DwbenchError(f"no sequence in split {spec.split!r}", store.path)
         # Fail on impossible schedule parameters before creating anything.
-        make_schedule(kind, store.sequence(names[0]).n_frames, store.n_views, interval=interval, window=window,
-                      seed=seed, fps=store.fps, jitter_ms=jitter_ms, drop=drop, output=output)
+        spec.schedule(store.sequence(names[0]).n_frames, store.n_views, store.fps)
         tmp = _check_out(out)
         try:
-            result = _run_into(tmp, store, names, m, kind, input=input, interval=interval, window=window,
-                               source=source, split=split, eval_stride=eval_stride, seed=seed, output=output,
-                               jitter_ms=jitter_ms, drop=drop, options=options, progress=progress)
+            result = _run_into(tmp, store, names, m, spec, options=options, progress=progress)
             if out.is_dir():
                 out.rmdir()  # empty (checked above): rename needs the name free
             os.rename(tmp, out)
@@ -159,59 +143,91 @@ def _checkpoint_files(options: dict) -> list[Path]:
     return files
 
 
-def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval, window, source, split, eval_stride,
-              seed, output, jitter_ms, drop, options, progress) -> dict[str, Any]:
+def _predict_scored(m: Method, seq, spec: RunSpec, sched: Schedule, gt: np.ndarray,
+                    scored: np.ndarray) -> np.ndarray:
+    """The method's poses (N_out, J, 3) float32 for one sequence, checked: right shape, finite where scored.
+    A method that predicts subsets computes only the scored frames (the others are NaN)."""
+    name = seq.name
+    if getattr(m, "predicts_subset", False) and not scored.all():
+        sub = np.asarray(m.predict(seq, spec.source, sched, frames=sched.output_frames[scored]))
+        if sub.shape != gt[scored].shape:
+            raise DwbenchError(f"method {m.name!r} returned poses of shape {sub.shape} for {name}; "
+                               f"expected {gt[scored].shape} (N_scored, J, 3)")
+        pred = np.full(gt.shape, np.nan, dtype=np.float32)
+        pred[scored] = sub
+    else:
+        pred = np.asarray(m.predict(seq, spec.source, sched))
+    if pred.shape != gt.shape:
+        raise DwbenchError(f"method {m.name!r} returned poses of shape {pred.shape} for {name}; "
+                           f"expected {gt.shape} (N_out, J, 3)")
+    if not np.all(np.isfinite(pred[scored])):
+        raise DwbenchError(f"method {m.name!r} returned NaN or inf poses for {name} (too few views "
+                           f"captured for any estimate?)")
+    # Scored from the float32 that is written, so predictions.h5 reproduces metrics.json exactly.
+    return pred.astype(np.float32)
+
+
+def _write_sequence(f: h5py.File, seq, sched: Schedule, pred: np.ndarray, gt: np.ndarray,
+                    scored: np.ndarray) -> None:
+    """One sequence's group of predictions.h5."""
+    g = f.create_group(f"sequences/{seq.name}")
+    g.attrs.update(subject=seq.subject, action=seq.action, n_frames=seq.n_frames)
+    g.create_dataset("frames", data=sched.output_frames.astype(np.int32))
+    g.create_dataset("pred3d", data=pred)
+    g.create_dataset("gt3d", data=gt)
+    g.create_dataset("scored", data=scored)
+
+
+def _summary(m: Method, store, names: list[str], spec: RunSpec, options: dict, per_frame: dict,
+             actions: np.ndarray, trained: list[Path]) -> dict[str, Any]:
+    """metrics.json's fields but the model, schedule, per-sequence and provenance ones: what ran and its scores
+    per action (every per-frame metric aggregated over the scored frames)."""
+    result: dict[str, Any] = {
+        "schema_version": METRICS_SCHEMA_VERSION, "method": m.name, "label": m.label or m.name,
+        "input": spec.input, "input_type": m.input_type(spec.input),
+        "interval": spec.interval, "interval_ms": spec.interval * 1000.0 / store.fps, "window": spec.window,
+        "source": spec.source, "source_profile": _source_profile(store.sequence(names[0]), spec.source),
+        "device": str(m.device), "dataset": store.dataset, "split": spec.split, "store": str(store.path),
+        "eval_stride": spec.eval_stride,
+        # the method's own default counts: a densewarper run without --option ablation=... is the full model
+        "ablation": m.options.get("ablation", options.get("ablation")), "n_frames": int(actions.size),
+        "n_sequences": len(names)}
+    if trained:  # where the training curve lives (dwbench report --plots draws it)
+        result["train_dir"] = str(trained[0].parent.resolve())
+    for k in METRIC_KEYS:
+        values = np.concatenate(per_frame[k])
+        ok = np.isfinite(values)  # mpjve has no value at each sequence's first output
+        result[k] = metrics.aggregate_per_action(values[ok], actions[ok]) if ok.any() else None
+    return result
+
+
+def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, progress) -> dict[str, Any]:
+    """Predict, score and write every sequence into ``tmp`` (predictions.h5, schedule.json, metrics.json)."""
     schedules: dict[int, Schedule] = {}
     per_frame: dict[str, list[np.ndarray]] = {k: [] for k in METRIC_KEYS}
     actions: list[np.ndarray] = []
     per_sequence: dict[str, float] = {}
-    config = {"method": m.name, "options": {k: str(v) for k, v in options.items()}, "input": input,
-              "interval": interval, "window": window, "source": source, "split": split, "eval_stride": eval_stride,
-              "seed": seed, "output": output, "jitter_ms": jitter_ms, "drop": drop}
+    config = {"method": m.name, "options": {k: str(v) for k, v in options.items()}, **spec.as_dict()}
     trained = _checkpoint_files(options)
-    prov = provenance(config=config, seed=seed, inputs=[store.path, *trained])
+    prov = provenance(config=config, seed=spec.seed, inputs=[store.path, *trained])
     bar = _progress(progress)
     # Built in memory and written by Python: libhdf5 can crash the process when the disk fills mid-write.
     with h5py.File(tmp / "predictions.h5", "w", driver="core", backing_store=False) as f:
         f.attrs["method"] = m.name
         f.attrs["provenance"] = json.dumps(prov, sort_keys=True, default=str)
-        task = bar.add_task(f"{m.name} {input}", total=len(names)) if bar else None
+        task = bar.add_task(f"{m.name} {spec.input}", total=len(names)) if bar else None
         if bar:
             bar.start()
         try:
             for name in names:
                 seq = store.sequence(name)
                 if seq.n_frames not in schedules:
-                    schedules[seq.n_frames] = make_schedule(kind, seq.n_frames, store.n_views, interval=interval,
-                                                            window=window, seed=seed, fps=store.fps,
-                                                            jitter_ms=jitter_ms, drop=drop, output=output)
+                    schedules[seq.n_frames] = spec.schedule(seq.n_frames, store.n_views, store.fps)
                 sched = schedules[seq.n_frames]
                 gt = np.asarray(seq.gt3d, dtype=np.float32)[sched.output_frames]
-                scored = scored_mask(sched, eval_stride)
-                if getattr(m, "predicts_subset", False) and not scored.all():
-                    # expensive methods predict only the scored frames; the others stay NaN in predictions.h5
-                    sub = np.asarray(m.predict(seq, source, sched, frames=sched.output_frames[scored]))
-                    pred = np.full(gt.shape, np.nan, dtype=np.float32)
-                    if sub.shape != gt[scored].shape:
-                        raise DwbenchError(f"method {m.name!r} returned poses of shape {sub.shape} for {name}; "
-                                           f"expected {gt[scored].shape} (N_scored, J, 3)")
-                    pred[scored] = sub
-                else:
-                    pred = np.asarray(m.predict(seq, source, sched))
-                if pred.shape != gt.shape:
-                    raise DwbenchError(f"method {m.name!r} returned poses of shape {pred.shape} for {name}; "
-                                       f"expected {gt.shape} (N_out, J, 3)")
-                if not np.all(np.isfinite(pred[scored])):
-                    raise DwbenchError(f"method {m.name!r} returned NaN or inf poses for {name} (too few views "
-                                       f"captured for any estimate?)")
-                # Scored from the float32 that is written, so predictions.h5 reproduces metrics.json exactly.
-                pred = pred.astype(np.float32)
-                g = f.create_group(f"sequences/{name}")
-                g.attrs.update(subject=seq.subject, action=seq.action, n_frames=seq.n_frames)
-                g.create_dataset("frames", data=sched.output_frames.astype(np.int32))
-                g.create_dataset("pred3d", data=pred)
-                g.create_dataset("gt3d", data=gt)
-                g.create_dataset("scored", data=scored)
+                scored = scored_mask(sched, spec.eval_stride)
+                pred = _predict_scored(m, seq, spec, sched, gt, scored)
+                _write_sequence(f, seq, sched, pred, gt, scored)
                 # scored frames only (velocities across the gaps between scored groups are per frame of gap), so
                 # every method is scored on the same frames whether or not it predicted the others
                 fm = frame_metrics(pred[scored].astype(np.float64), gt[scored].astype(np.float64),
@@ -234,21 +250,8 @@ def _run_into(tmp: Path, store, names, m: Method, kind: str, *, input, interval,
 
     all_actions = np.concatenate(actions)
     if all_actions.size == 0:
-        raise DwbenchError(f"no output frame was scored (eval stride {eval_stride})")
-    result: dict[str, Any] = {
-        "method": m.name, "label": m.label or m.name, "input": input, "input_type": m.input_type(input),
-        "interval": interval, "interval_ms": interval * 1000.0 / store.fps, "window": window, "source": source,
-        "source_profile": _source_profile(store.sequence(names[0]), source), "device": str(m.device),
-        "dataset": store.dataset, "split": split, "store": str(store.path), "eval_stride": eval_stride,
-        # the method's own default counts: a densewarper run without --option ablation=... is the full model
-        "ablation": m.options.get("ablation", options.get("ablation")), "n_frames": int(all_actions.size),
-        "n_sequences": len(names)}
-    if trained:  # where the training curve lives (dwbench report --plots draws it)
-        result["train_dir"] = str(trained[0].parent.resolve())
-    for k in METRIC_KEYS:
-        values = np.concatenate(per_frame[k])
-        ok = np.isfinite(values)  # mpjve has no value at each sequence's first output
-        result[k] = metrics.aggregate_per_action(values[ok], all_actions[ok]) if ok.any() else None
+        raise DwbenchError(f"no output frame was scored (eval stride {spec.eval_stride})")
+    result = _summary(m, store, names, spec, options, per_frame, all_actions, trained)
     sched0 = next(iter(schedules.values())).params()
     sched0.pop("n_frames")
     result.update(model=m.describe(), schedule=sched0, per_sequence_mpjpe_mm=per_sequence, provenance=prov)

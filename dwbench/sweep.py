@@ -43,14 +43,20 @@ from typing import Any, Callable, Iterable
 
 from . import __version__
 from .errors import DwbenchError
+from .options import check_options
 from .provenance import code_hash, config_hash, git_hash
+from .train_config import TRAIN_FIELDS  # noqa: F401  (a `train:` key that is no TrainConfig field is a task option)
 
-# `dwbench run` options of a cell and their defaults (runner.run's); every cell records all of them so that its
-# hash does not depend on whether the YAML spelled a default out.
-RUN_DEFAULTS: dict[str, Any] = {"input": "full", "interval": 1, "window": None, "source": "gt", "split": "test",
-                                "eval_stride": 1, "seed": 0, "output": "capture", "jitter_ms": 0.0, "drop": 0.0}
-TRAIN_FIELDS = ("epochs", "batch_size", "lr", "lr_milestones", "lr_gamma", "weight_decay", "checkpoint_every",
-                "max_steps", "seed", "grad_clip")  # dwbench.train.TrainConfig; the rest are task options
+from .run_spec import RunSpec
+
+# `dwbench run` options of a cell (RunSpec's fields), typed, with their defaults; every cell records all of them
+# so that its hash does not depend on whether the YAML spelled a default out.
+RUN_OPTIONS = RunSpec.options()
+RUN_DEFAULTS: dict[str, Any] = RunSpec.defaults()
+#: top-level keys of a sweep configuration (``tables``/``quick`` are reproduce.yaml's, ``_base`` is set on load)
+CONFIG_KEYS = ("store", "stores", "run", "train", "grid", "out", "train_cpus", "_base")
+#: a grid larger than this is refused before it is expanded
+MAX_CELLS = 100_000
 EXECUTORS = ("local", "ray")
 FAILED = "FAILED"
 LOG = "log.txt"
@@ -108,7 +114,40 @@ def load_config(path: str | os.PathLike) -> dict:
     if not isinstance(config, dict) or "grid" not in config:
         raise DwbenchError("a sweep configuration is a mapping with a `grid:` of option lists", path)
     config["_base"] = str(path.resolve().parent)
+    try:
+        check_config(config)
+    except DwbenchError as e:
+        raise DwbenchError(str(e), path) from None
     return config
+
+
+def check_config(config: dict) -> None:
+    """The shape of a sweep configuration: known top-level keys, mappings where mappings belong, a store path
+    (or list), a grid of at most :data:`MAX_CELLS` cells. Option names and values are checked per cell by
+    :func:`plan_sweep`, before anything starts."""
+    unknown = sorted(k for k in config if k not in CONFIG_KEYS)
+    if unknown:
+        raise DwbenchError(f"unknown key {unknown[0]!r} in the sweep configuration "
+                           f"(known: {', '.join(k for k in CONFIG_KEYS if not k.startswith('_'))})")
+    for key in ("run", "train"):
+        if config.get(key) is not None and not isinstance(config[key], dict):
+            raise DwbenchError(f"`{key}:` is a mapping of options, got {config[key]!r}")
+    for key, value in (config.get("train") or {}).items():
+        if isinstance(value, dict) and any(isinstance(v, dict) for v in value.values()):
+            raise DwbenchError(f"`train: {key}:` is a mapping of options, not of mappings")
+    stores = config.get("stores", config.get("store"))
+    for s in stores if isinstance(stores, list) else [stores]:
+        if s is not None and not isinstance(s, str):
+            raise DwbenchError(f"a store is a path, got {s!r}")
+    grids = config["grid"] if isinstance(config["grid"], list) else [config["grid"]]
+    for grid in grids:
+        if not isinstance(grid, dict) or not grid:
+            raise DwbenchError(f"a grid is a non-empty mapping of option -> list of values, got {grid!r}")
+        n = 1
+        for v in grid.values():
+            n *= len(v) if isinstance(v, list) else 1
+        if n > MAX_CELLS:
+            raise DwbenchError(f"a grid of {n:,} cells (at most {MAX_CELLS:,}): split the sweep")
 
 
 def expand_grid(grid: dict[str, Any]) -> list[dict[str, Any]]:
@@ -171,7 +210,7 @@ def _fits(cls, run: dict, opts: dict) -> str | None:
     why = cls.cannot_run(run["input"], opts)
     if why:
         return why
-    if run["window"] is not None and run["input"] != "sparse":
+    if run["window"] is not None and run["input"] != "sparse":  # RunSpec refuses it: the cell is left out
         return "a window needs --input sparse"
     return None
 
@@ -192,6 +231,7 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
     """
     from .methods import METHODS, available
 
+    check_config(config)
     registry = set(available())
     out = Path(out).resolve()
     # the code version of a cell: the source it runs, not the commit (a README-only commit keeps every cell)
@@ -213,11 +253,15 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
                 method = run.pop("method", None)
                 if method is None:
                     raise DwbenchError("every grid needs a `method:` list")
-                run = {**RUN_DEFAULTS, **{k: v for k, v in run.items() if k != "store"}}
+                run = check_options("a sweep cell's run", RUN_OPTIONS,
+                                    {k: v for k, v in run.items() if k != "store"})
                 if method not in registry:
-                    notes.append(f"skipped {method}: not in the method registry (available: {', '.join(sorted(registry))})")
+                    notes.append(f"skipped {method}: not in the method registry "
+                                 f"(available: {', '.join(sorted(registry))})")
                     continue
                 cls = METHODS[method]
+                # a typo or a bad value is refused here, before anything starts (the checkpoint is planned)
+                cls.check_options({**opts, "checkpoint": "planned"} if cls.learned else opts)
                 why = _fits(cls, run, opts)
                 if why:
                     notes.append(f"skipped {method} input={run['input']} window={run['window']}: {why}")
@@ -229,6 +273,7 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
                             **{k: v for k, v in t.items() if k not in TRAIN_FIELDS}}
                     if run["window"] is not None:  # a non-uniform cell needs a model of its own window
                         task.update(window=run["window"], seed=run["seed"])
+                    cls.check_train_options(task)
                     tconf = {"method": method, "store": sid, "train": {k: t[k] for k in sorted(t) if k in TRAIN_FIELDS},
                              "options": task}
                     train_hash = config_hash({**tconf, **stamp})

@@ -19,7 +19,6 @@ import os
 import signal
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -29,6 +28,7 @@ import torch
 from .device import device_for, to_device
 from .errors import DwbenchError
 from .provenance import provenance
+from .train_config import TrainConfig, lr_at  # noqa: F401  (part of this module's API)
 
 CHECKPOINT = "checkpoint.pt"
 FINAL = "model.pt"
@@ -61,44 +61,6 @@ class TrainTask(Protocol):
         """Validation metrics, e.g. ``{"val_mpjpe_mm": 31.2}`` (model in eval mode, no grad)."""
 
 
-@dataclass
-class TrainConfig:
-    """Optimisation settings (all recorded in the checkpoint).
-
-    Attributes:
-        epochs: number of passes over the training items.
-        batch_size: items per step.
-        lr: Adam learning rate.
-        lr_milestones: epochs at which the LR is multiplied by ``lr_gamma``.
-        lr_gamma: LR factor at each milestone.
-        weight_decay: Adam weight decay.
-        checkpoint_every: steps between checkpoints.
-        max_steps: stop after this many steps in total (None: run all epochs).
-        seed: random seed.
-        grad_clip: max gradient norm (None: no clipping).
-        val_every: also validate every this many steps, and once before the first step (the curve's
-            starting point); None validates at the end of each epoch only.
-    """
-
-    epochs: int = 5
-    batch_size: int = 4
-    lr: float = 1e-3
-    lr_milestones: list[int] = field(default_factory=list)
-    lr_gamma: float = 0.1
-    weight_decay: float = 0.0
-    checkpoint_every: int = 50
-    max_steps: int | None = None
-    seed: int = 0
-    grad_clip: float | None = None
-    val_every: int | None = None
-
-    def to_dict(self) -> dict:
-        d = dict(self.__dict__)
-        if d["val_every"] is None:  # checkpoints written before the option resume unchanged
-            del d["val_every"]
-        return d
-
-
 def _atomic_save(obj: Any, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
@@ -110,11 +72,6 @@ def _write_lines(path: Path, rows: list[dict]) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text("".join(json.dumps(row) + "\n" for row in rows))
     os.replace(tmp, path)
-
-
-def lr_at(cfg: TrainConfig, epoch: int) -> float:
-    """Learning rate in (0-based) ``epoch``: ``lr * gamma ** (number of milestones <= epoch)``."""
-    return cfg.lr * cfg.lr_gamma ** sum(1 for m in cfg.lr_milestones if epoch >= m)
 
 
 def check_compatible(saved: dict, expected: dict, path: Path) -> None:
@@ -184,14 +141,14 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
     if cfg.max_steps is not None:
         total = min(total, cfg.max_steps)
 
-    step, log, timing, elapsed = 0, [], [], 0.0
+    step, log, timing, elapsed, extended = 0, [], [], 0.0, []
     ck_path = out / CHECKPOINT
     if ck_path.exists():
-        ck = torch.load(ck_path, map_location="cpu", weights_only=False)
+        ck = _load_checkpoint(ck_path)
         check_compatible(ck["config"], task_cfg, ck_path)
+        extended = list(ck.get("extended", []))
         if ck["train_config"] != cfg.to_dict():
-            raise DwbenchError("checkpoint was written with other training options "
-                               "(remove the folder or use the same options to resume)", ck_path)
+            extended.append(_extension(ck["train_config"], cfg.to_dict(), ck["step"], ck_path))
         model.load_state_dict(ck["state_dict"])
         optim.load_state_dict(ck["optimizer"])
         step, log = ck["step"], ck["log"]
@@ -204,7 +161,8 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
     def save_checkpoint():
         _atomic_save({"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(),
                       "state_dict": _cpu_state(model), "optimizer": to_device(optim.state_dict(), "cpu"),
-                      "step": step, "log": log, "timing": timing, "elapsed_s": elapsed}, ck_path)
+                      "step": step, "log": log, "timing": timing, "elapsed_s": elapsed, "extended": extended},
+                     ck_path)
         write_logs()
 
     def validate() -> dict:
@@ -274,13 +232,54 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
               "state_dict": _cpu_state(model), "log": log,
               "provenance": provenance(config={"task": task_cfg, "train": cfg.to_dict()}, seed=cfg.seed,
                                        inputs=inputs),
-              "train_seconds_this_session": time.time() - t_start, "train_seconds": elapsed, "timing": timing}
+              "train_seconds_this_session": time.time() - t_start, "train_seconds": elapsed, "timing": timing,
+              "extended": extended}
     _atomic_save(record, out / FINAL)
     write_logs()
     (out / "train_summary.json").write_text(json.dumps(
         {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(), "steps": step,
          "final": log[-1] if log else None, "provenance": record["provenance"]}, indent=2, default=str))
     return record
+
+
+#: training fields a resumed training may raise (it then runs on from where it stopped, as an uninterrupted run
+#: with the larger budget would have: the data order and the LR schedule are per epoch, not per budget)
+EXTENSIBLE = ("max_steps", "epochs")
+
+
+def _load_checkpoint(path: Path) -> dict:
+    """A ``checkpoint.pt`` to resume from, checked: readable, with every field a resume needs."""
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises many types for a truncated or corrupt file
+        raise DwbenchError(f"cannot resume: the checkpoint is not readable ({type(e).__name__}); remove it to "
+                           f"start over", path) from None
+    need = ("config", "train_config", "state_dict", "optimizer", "step", "log")
+    missing = [k for k in need if not isinstance(ck, dict) or k not in ck]
+    if missing:
+        raise DwbenchError(f"cannot resume: the checkpoint has no {missing[0]!r} (not written by dwbench train?)",
+                           path)
+    if not isinstance(ck["step"], int) or ck["step"] < 0 or not isinstance(ck["log"], list):
+        raise DwbenchError("cannot resume: the checkpoint's step or log is damaged", path)
+    return ck
+
+
+def _extension(saved: dict, wanted: dict, step: int, path: Path) -> dict:
+    """The record of a resume with a larger budget; refuses any other change, naming it."""
+    changed = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+    fixed = [k for k in changed if k not in EXTENSIBLE]
+    if fixed:
+        what = ", ".join(f"{k}: checkpoint {saved.get(k)!r}, now {wanted.get(k)!r}" for k in fixed)
+        raise DwbenchError(f"checkpoint was written with other training options ({what}); use the same options "
+                           f"to resume, or another --out", path)
+    for k in changed:
+        old, new = saved.get(k), wanted.get(k)
+        shorter = (new is not None and new < step) if k == "max_steps" else (new is not None and old is not None
+                                                                             and new < old)
+        if shorter:
+            raise DwbenchError(f"{k}: the checkpoint has {step} steps with {k}={old!r}, now {new!r}: a training "
+                               f"can be extended, not shortened", path)
+    return {"at_step": int(step), "from": {k: saved.get(k) for k in changed}, "to": {k: wanted.get(k) for k in changed}}
 
 
 def _cpu_state(model: torch.nn.Module) -> dict:

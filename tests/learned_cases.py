@@ -55,7 +55,7 @@ def make_store(path: Path, *, n_train: int = 2, n_test: int = 1, n_frames: int =
         affine = heatmap_affines(centres, sides, heatmap_size).astype(np.float32)
         sources, hms = {}, {}
 
-        def add(name, keypoints):
+        def add(name, keypoints, sources=sources, hms=hms, affine=affine):
             sources[name] = Source2D(keypoints=keypoints, confidence=np.ones(keypoints.shape[:-1], np.float32))
             params = heatmap_params(gt_modes(keypoints), affine, default_sigma(heatmap_size))
             if heatmaps:

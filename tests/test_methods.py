@@ -238,7 +238,8 @@ def test_slerp_beats_linear_on_fast_limbs(walking):
 
     def bone_error(p):
         parents = [-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 9, 8, 11, 12, 8, 14, 15]
-        return np.mean([np.abs(np.linalg.norm(p[:, j] - p[:, q], axis=-1) - np.linalg.norm(gt[:, j] - gt[:, q], axis=-1))
+        return np.mean([np.abs(np.linalg.norm(p[:, j] - p[:, q], axis=-1)
+                               - np.linalg.norm(gt[:, j] - gt[:, q], axis=-1))
                         for j, q in enumerate(parents) if q >= 0])
     assert bone_error(slp) < 0.5 * bone_error(lin)
     assert np.isfinite(slp).all() and slp.shape == lin.shape

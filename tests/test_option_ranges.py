@@ -8,7 +8,8 @@ import sys
 import pytest
 
 BAD = [
-    ["prepare", "sample", "--sigma", "0"], ["prepare", "sample", "--sigma", "-1"], ["prepare", "sample", "--sigma", "nan"],
+    ["prepare", "sample", "--sigma", "0"], ["prepare", "sample", "--sigma", "-1"],
+    ["prepare", "sample", "--sigma", "nan"],
     ["prepare", "sample", "--heatmap-size", "100000"], ["prepare", "sample", "--jobs", str(2 ** 70)],
     ["prepare", "sample", "--max-frames", "0"], ["prepare", "sample", "--max-frames", "-3"],
     ["prepare", "sample", "--seed", "-1"],

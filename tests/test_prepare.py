@@ -294,7 +294,6 @@ def test_heatmap_file_source_is_decoded_and_kept(tmp_path):
     # SimpleBaseline-style heatmaps given as arrays: rendered here from the GT through known crops, the store
     # keeps them dense and decodes them back to the GT joints (sub-pixel argmax)
     from dwbench.data.heatmaps import crop_boxes, gt_modes, heatmap_affines, heatmap_params, render_heatmaps
-    from dwbench.geometry.camera import apply_affine
 
     seqs = list(sample_sequences(max_frames=6))[:2]
     arrays = {}

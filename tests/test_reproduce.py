@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
 
 from dwbench.report.tables import TABLE_KINDS
 from dwbench.reproduce import load_spec, main_source, reproduce, reproduce_config

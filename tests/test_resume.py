@@ -94,7 +94,7 @@ def test_prepare_sigterm_of_the_process_group_with_workers_stops_cleanly(referen
         out = tmp_path / f"s{int(sig)}.h5"
         proc = subprocess.Popen([sys.executable, "-m", "dwbench.cli", *PREPARE, "--jobs", "2", "--out", str(out)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        _wait_for(lambda: _n_parts(out) >= 2, proc, "2 parts")
+        _wait_for(lambda out=out: _n_parts(out) >= 2, proc, "2 parts")
         os.killpg(proc.pid, sig)
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 130, err

@@ -4,7 +4,7 @@ import h5py
 import numpy as np
 import pytest
 
-from dwbench.data.heatmaps import crop_boxes, gt_modes, heatmap_affines, heatmap_params, render_heatmaps, to_float16
+from dwbench.data.heatmaps import crop_boxes, gt_modes, heatmap_affines, heatmap_params, render_heatmaps
 from dwbench.data.sequence import SequenceData, Source2D
 from dwbench.data.store import SourceHeatmaps, StoreWriter, open_store
 from dwbench.errors import DwbenchError

@@ -123,13 +123,13 @@ def test_rerun_skips_and_changed_option_reruns_only_its_cells(local_sweep, store
 
 def test_failed_cell_does_not_stop_others_and_retry(store, tmp_path):
     grid = [{"method": "triangulate", "input": "sparse", "interval": 1},
-            {"method": "triangulate", "input": "sparse", "interval": 1, "no_such_option": 1}]
+            {"method": "triangulate", "input": "sparse", "interval": 1, "source": "no_such_source"}]
     cfg = write_config(tmp_path, store, grid)
     out = tmp_path / "out"
     r = run_sweep(cfg, out, progress=False, echo=lambda s: None)
     assert r["counts"] == {"done": 1, "failed": 1}
     log = Path(r["failed"][0])
-    assert log.name == "log.txt" and (log.parent / "FAILED").exists() and "no_such_option" in log.read_text()
+    assert log.name == "log.txt" and (log.parent / "FAILED").exists() and "no_such_source" in log.read_text()
     t_log = log.stat().st_mtime_ns
     r2 = run_sweep(cfg, out, progress=False, echo=lambda s: None)
     assert r2["counts"] == {"cached": 1, "failed": 1} and log.stat().st_mtime_ns == t_log
@@ -221,3 +221,61 @@ def test_cell_hashes_follow_the_code_not_the_commit(store, tmp_path, monkeypatch
     monkeypatch.setattr(sweep, "code_hash", lambda: "other-code")     # a change to dwbench's source
     assert not set(c.hash for c in plan_sweep(config, tmp_path / "o").cells) & set(before)
     assert prov.code_hash() == prov.code_hash() and len(prov.code_hash()) == 16
+
+
+def _sweep_cli(cfg: Path, out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "dwbench.cli", "sweep", str(cfg), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("bad, says", [
+    ({"grid": {"method": ["triangulate"], "intervl": [1, 6]}}, "no option 'intervl'"),
+    ({"grid": {"method": ["triangulate"], "weighted": ["maybe"]}}, "weighted='maybe' is not true or false"),
+    ({"grid": {"method": ["densewarper"], "input": ["sparse"], "lam": ["abc"]}}, "lam='abc' is not a number"),
+    ({"grid": {"method": ["triangulate"], "interval": [0]}}, "interval=0 is not a whole number >= 1"),
+    ({"grid": {"method": ["interp-mcc"], "input": ["sync"], "train.widht": [8]}}, "no option 'widht'"),
+    ({"grid": {"method": ["triangulate"]}, "rnu": {"split": "test"}}, "unknown key 'rnu'"),
+    ({"grid": {"method": ["triangulate"]}, "run": [1, 2]}, "`run:` is a mapping"),
+    ({"grid": {"method": ["triangulate"]}, "store": 5}, "a store is a path"),
+    ({"grid": {"method": ["triangulate"], "interval": list(range(1000)), "seed": list(range(1000))}},
+     "1,000,000 cells"),
+], ids=["typo", "bool", "float", "range", "train-typo", "top-key", "run-list", "store-int", "huge"])
+def test_bad_sweep_is_refused_before_any_cell_starts(store, tmp_path, bad, says):
+    """A typo or a bad value anywhere in the grid: one line, exit 2, nothing started (issue 14)."""
+    cfg = tmp_path / "sweep.yaml"
+    cfg.write_text(yaml.safe_dump({"store": str(store), **bad}))
+    out = tmp_path / "out"
+    t = time.time()
+    r = _sweep_cli(cfg, out)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], r.stderr
+    assert not (out / "cells").exists() and not (out / "train").exists()
+    assert time.time() - t < 60
+
+
+def test_sweep_with_a_failed_cell_exits_nonzero(store, tmp_path):
+    grid = [{"method": "triangulate", "input": "sparse"}, {"method": "triangulate", "source": "no_such_source"}]
+    r = _sweep_cli(write_config(tmp_path, store, grid), tmp_path / "out")
+    assert r.returncode == 1, r.stderr
+    assert "1 job(s) failed" in r.stderr and "failed: see" in r.stderr
+    assert len(list((tmp_path / "out").glob("cells/*/run/metrics.json"))) == 1  # the finished cell stays
+
+
+def test_training_fields_are_trainconfigs():
+    """A sweep's `train:` keys that are training fields come from TrainConfig itself (val_every was missing)."""
+    import dataclasses
+
+    from dwbench.sweep import TRAIN_FIELDS
+    from dwbench.train import TrainConfig
+
+    assert set(TRAIN_FIELDS) == {f.name for f in dataclasses.fields(TrainConfig)}
+    assert "val_every" in TRAIN_FIELDS
+
+
+def test_val_every_reaches_the_training(store, tmp_path):
+    cfg = {"store": str(store), "train": {"max_steps": 2, "val_every": 1, "interp-mcc": {"width": 8, "layers": 1}},
+           "grid": {"method": ["interp-mcc"], "input": ["sync"], "interval": [2]}}
+    plan = plan_sweep(cfg, tmp_path / "out")
+    (train,) = plan.trains.values()
+    assert train.config["train"]["val_every"] == 1 and "val_every" not in train.config["options"]

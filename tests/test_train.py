@@ -147,3 +147,39 @@ def test_val_every_logs_the_curve_from_step_zero_and_resumes_to_the_same_log(tmp
     again = train(ToyTask(), tmp_path / "run", cfg, quiet=True)
     assert again["log"] == ref["log"]
     assert (tmp_path / "run" / "train_log.jsonl").read_text() == (tmp_path / "ref" / "train_log.jsonl").read_text()
+
+
+def test_resume_with_other_options_names_them_and_a_larger_budget_extends(tmp_path):
+    """Issue 14: a changed option is named; a finished training given more steps runs on from its final state,
+    to the same weights as one uninterrupted run of the larger budget, and records the extension."""
+    import torch
+
+    from dwbench.errors import DwbenchError
+    from dwbench.train import TrainConfig, train
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    train(ToyTask(), a, TrainConfig(epochs=3, batch_size=4, max_steps=5, seed=1), quiet=True)
+    with pytest.raises(DwbenchError, match=r"lr: checkpoint 0\.001, now 0\.01"):
+        train(ToyTask(), a, TrainConfig(epochs=3, batch_size=4, max_steps=5, seed=1, lr=1e-2), quiet=True)
+    with pytest.raises(DwbenchError, match="extended, not shortened"):
+        train(ToyTask(), a, TrainConfig(epochs=3, batch_size=4, max_steps=3, seed=1), quiet=True)
+    longer = train(ToyTask(), a, TrainConfig(epochs=3, batch_size=4, max_steps=9, seed=1), quiet=True)
+    once = train(ToyTask(), b, TrainConfig(epochs=3, batch_size=4, max_steps=9, seed=1), quiet=True)
+    for k in once["state_dict"]:
+        assert torch.equal(longer["state_dict"][k], once["state_dict"][k]), k
+    assert longer["extended"] == [{"at_step": 5, "from": {"max_steps": 5}, "to": {"max_steps": 9}}]
+    assert once["extended"] == []
+
+
+def test_damaged_checkpoint_is_one_line(tmp_path):
+    from dwbench.errors import DwbenchError
+    from dwbench.train import CHECKPOINT, TrainConfig, train
+
+    (tmp_path / CHECKPOINT).write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(DwbenchError, match="checkpoint is not readable"):
+        train(ToyTask(), tmp_path, TrainConfig(epochs=1, batch_size=4), quiet=True)
+    import torch
+
+    torch.save({"method": "toy", "state_dict": {}}, tmp_path / CHECKPOINT)
+    with pytest.raises(DwbenchError, match="has no 'config'"):
+        train(ToyTask(), tmp_path, TrainConfig(epochs=1, batch_size=4), quiet=True)

@@ -33,6 +33,8 @@ class Skeleton:
     left: tuple[int, ...]
     right: tuple[int, ...]
     root: int
+    #: the same joints under other toolkits' names, same order (``{"mmpose": (...)}``)
+    aliases: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
     @property
     def n_joints(self) -> int:
@@ -42,6 +44,21 @@ class Skeleton:
     def bones(self) -> list[tuple[int, int]]:
         """(parent, child) pairs in topological order."""
         return [(p, j) for j, p in enumerate(self.parents) if p >= 0]
+
+    def names_in(self, toolkit: str) -> tuple[str, ...]:
+        """The joint names as ``toolkit`` spells them (``"mmpose"``), in this layout's order; ``"dwbench"``
+        gives :attr:`names`."""
+        if toolkit == "dwbench":
+            return self.names
+        known = dict(self.aliases)
+        if toolkit not in known:
+            raise DwbenchError(f"skeleton {self.name!r} has no {toolkit!r} names (known: dwbench, "
+                               f"{', '.join(sorted(known))})")
+        return known[toolkit]
+
+    def rename(self, toolkit: str) -> dict[str, str]:
+        """``{dwbench name: toolkit name}`` (for ``DataFrame.rename``)."""
+        return dict(zip(self.names, self.names_in(toolkit)))
 
     def flip_permutation(self) -> list[int]:
         """Joint permutation that swaps left and right."""
@@ -58,8 +75,13 @@ def skeleton(name: str = "h36m17") -> Skeleton:
     if name not in spec or "names" not in spec[name]:
         raise DwbenchError(f"unknown skeleton {name!r}")
     s = spec[name]
+    aliases = tuple((k, tuple(v)) for k, v in sorted((s.get("aliases") or {}).items()))
+    for toolkit, names in aliases:
+        if len(names) != len(s["names"]):
+            raise DwbenchError(f"skeleton {name!r}: {len(names)} {toolkit} names for {len(s['names'])} joints")
     return Skeleton(name=name, names=tuple(s["names"]), parents=tuple(s.get("parents", [-1] * len(s["names"]))),
-                    left=tuple(s.get("left", [])), right=tuple(s.get("right", [])), root=int(s.get("root", 0)))
+                    left=tuple(s.get("left", [])), right=tuple(s.get("right", [])), root=int(s.get("root", 0)),
+                    aliases=aliases)
 
 
 def joint_mapping(src: str, dst: str = "h36m17") -> list[int]:

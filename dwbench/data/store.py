@@ -37,6 +37,69 @@ def _str(value) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
+# -- validation of what the reader hands out: every value is checked where it enters, named by file,
+# -- sequence and field (a store edited by hand, or written by another tool, fails here, not deep in a method)
+
+def _text(attrs, key: str, where: str, path) -> str:
+    """A text attribute."""
+    if key not in attrs:
+        raise DwbenchError(f"{where}: attribute {key!r} is missing", path)
+    v = attrs[key]
+    if isinstance(v, np.ndarray) and v.ndim == 0:
+        v = v.item()
+    if not isinstance(v, (str, bytes)):
+        raise DwbenchError(f"{where}: attribute {key!r} must be text, got {type(v).__name__}", path)
+    return _str(v)
+
+
+def _whole(attrs, key: str, where: str, path, minimum: int | None = None, below: int | None = None) -> int:
+    """An integral scalar attribute (``1.5`` or an array is refused, not truncated), optionally in a range."""
+    if key not in attrs:
+        raise DwbenchError(f"{where}: attribute {key!r} is missing", path)
+    v = attrs[key]
+    arr = np.asarray(v)
+    if arr.ndim != 0 or arr.dtype.kind not in "iuf" or (arr.dtype.kind == "f" and not
+                                                        (np.isfinite(arr) and float(arr) == int(arr))):
+        shown = arr.tolist() if arr.dtype.kind in "iuf" else v
+        raise DwbenchError(f"{where}: attribute {key!r} must be a whole number, got {shown!r}", path)
+    out = int(arr)
+    if (minimum is not None and out < minimum) or (below is not None and out >= below):
+        rng = f">= {minimum}" if below is None else f"in [{minimum}, {below})"
+        raise DwbenchError(f"{where}: attribute {key!r} must be {rng}, got {out}", path)
+    return out
+
+
+def _json_list(attrs, key: str, where: str, path, kind: type) -> list:
+    """A JSON list of ``kind`` stored as text."""
+    try:
+        out = json.loads(_text(attrs, key, where, path))
+    except ValueError:
+        raise DwbenchError(f"{where}: attribute {key!r} is not valid JSON", path) from None
+    if not isinstance(out, list) or not all(isinstance(x, kind) and not isinstance(x, bool) for x in out):
+        raise DwbenchError(f"{where}: attribute {key!r} must be a JSON list of {kind.__name__}", path)
+    return out
+
+
+def checked_array(value: np.ndarray, where: str, path, *, finite: bool = True, lo: float | None = None,
+                  hi: float | None = None) -> np.ndarray:
+    """A numeric array read from a store: numeric dtype, finite (where it matters), inside [lo, hi]; the first bad
+    value's index is named."""
+    a = np.asarray(value)
+    if a.dtype.kind not in "iuf":
+        raise DwbenchError(f"{where} must be numeric, got dtype {a.dtype}", path)
+    bad = ~np.isfinite(a) if finite else np.zeros(a.shape, bool)
+    if lo is not None:
+        bad |= a < lo
+    if hi is not None:
+        bad |= a > hi
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        what = "NaN or inf" if finite and not np.isfinite(a[idx]) else f"outside [{lo}, {hi}]"
+        raise DwbenchError(f"{where} has {what} values ({int(bad.sum())}; first at index {list(idx)}: "
+                           f"{a[idx]!r})", path)
+    return a
+
+
 # ==== reader ===================================================================================
 
 def open_store(path: str | os.PathLike) -> "Store":
@@ -67,7 +130,7 @@ def open_store(path: str | os.PathLike) -> "Store":
         if schema != SCHEMA:
             raise DwbenchError("not a dwbench store (no 'schema' attribute 'dwbench-store'); "
                                "create one with `dwbench prepare`", p)
-        version = int(f.attrs.get("schema_version", -1))
+        version = _whole(f.attrs, "schema_version", "store", p) if "schema_version" in f.attrs else -1
         if version != SCHEMA_VERSION:
             raise DwbenchError(f"store schema version {version} is not supported (this dwbench reads version "
                                f"{SCHEMA_VERSION}); rerun `dwbench prepare`", p)
@@ -89,37 +152,57 @@ class Store:
         a = f.attrs
         self.attrs: dict = {k: (_str(v) if isinstance(v, (bytes, str)) else v.item() if hasattr(v, "item") else v)
                             for k, v in a.items()}
-        self.dataset: str = _str(a["dataset"])
-        self.fps: float = float(a["fps"])
-        self.n_views: int = int(a["n_views"])
-        self.joint_names: list[str] = json.loads(_str(a["joint_names"]))
-        self.joint_parents: list[int] = json.loads(_str(a["joint_parents"]))
-        self.root_joint: int = int(a["root_joint"])
-        self.provenance: dict = json.loads(_str(a.get("provenance", "{}")))
-        if not (np.isfinite(self.fps) and self.fps > 0):
-            raise DwbenchError(f"frame rate must be positive, got {self.fps} Hz", self.path)
-        if self.n_views < 1 or len(self.joint_names) != len(self.joint_parents):
-            raise DwbenchError(f"{self.n_views} views, {len(self.joint_names)} joint names and "
-                               f"{len(self.joint_parents)} joint parents do not describe a store", self.path)
+        self.dataset: str = _text(a, "dataset", "store", path)
+        fps = np.asarray(a["fps"]) if "fps" in a else np.asarray(np.nan)
+        if fps.ndim != 0 or fps.dtype.kind not in "iuf" or not (np.isfinite(fps) and fps > 0):
+            raise DwbenchError(f"store: attribute 'fps' must be a positive frame rate in Hz, got {a.get('fps')!r}",
+                               self.path)
+        self.fps: float = float(fps)
+        self.n_views: int = _whole(a, "n_views", "store", path, minimum=1)
+        self.joint_names: list[str] = _json_list(a, "joint_names", "store", path, str)
+        self.joint_parents: list[int] = _json_list(a, "joint_parents", "store", path, int)
+        J = len(self.joint_names)
+        if not J or len(self.joint_parents) != J or any(not -1 <= q < J for q in self.joint_parents):
+            raise DwbenchError(f"store: {J} joint names and joint parents {self.joint_parents} do not describe a "
+                               f"skeleton (one parent in [-1, J) per joint)", self.path)
+        self.root_joint: int = _whole(a, "root_joint", "store", path, minimum=0, below=J)
+        try:
+            self.provenance: dict = json.loads(_str(a.get("provenance", "{}")))
+        except ValueError:
+            raise DwbenchError("store: attribute 'provenance' is not valid JSON", self.path) from None
         self._meta: dict[str, dict] = {}
-        for subject in sorted(f.get("sequences", {})):
-            for seq in sorted(f["sequences"][subject]):
-                g = f["sequences"][subject][seq]
-                self._meta[f"{subject}/{seq}"] = {k: _str(g.attrs[k]) for k in ("subject", "action", "split")}
-                self._check_shapes(f"{subject}/{seq}", g)
+        seqs = f.get("sequences", {})
+        if not isinstance(seqs, (h5py.Group, dict)):
+            raise DwbenchError("store: 'sequences' must be a group", self.path)
+        for subject in sorted(seqs):
+            if not isinstance(seqs[subject], h5py.Group):
+                raise DwbenchError(f"store: sequences/{subject} must be a group of sequences, not a dataset",
+                                   self.path)
+            for seq in sorted(seqs[subject]):
+                g = seqs[subject][seq]
+                name = f"{subject}/{seq}"
+                if not isinstance(g, h5py.Group):
+                    raise DwbenchError(f"{name}: must be a group, not a dataset", self.path)
+                self._meta[name] = {k: _text(g.attrs, k, name, path) for k in ("subject", "action", "split")}
+                _whole(g.attrs, "n_frames", name, path, minimum=1)
+                _whole(g.attrs, "subaction", name, path)
+                self._check_shapes(name, g)
         self._cache: dict[str, Sequence] = {}
 
     def _check_shapes(self, name: str, g: h5py.Group) -> None:
         """Shapes only (no data read): a store edited by hand must fail here, not deep inside a method."""
-        V, J, T = self.n_views, len(self.joint_names), int(g.attrs["n_frames"])
+        V, J, T = self.n_views, len(self.joint_names), _whole(g.attrs, "n_frames", name, self.path, minimum=1)
         want = {"gt3d": (T, J, 3), "cameras/K": (V, 3, 3), "cameras/R": (V, 3, 3), "cameras/t": (V, 3)}
         for src in g.get("sources", {}):
             want.update({f"sources/{src}/keypoints": (V, T, J, 2), f"sources/{src}/confidence": (V, T, J)})
         for key, shape in want.items():
-            if key not in g or g[key].shape != shape:
-                got = g[key].shape if key in g else "nothing"
+            node = g.get(key)
+            if not isinstance(node, h5py.Dataset) or node.shape != shape:
+                got = node.shape if isinstance(node, h5py.Dataset) else "nothing" if node is None else "a group"
                 raise DwbenchError(f"{name}/{key} must be {shape} (V={V} views, T={T} frames, J={J} joints), "
                                    f"got {got}", self.path)
+            if node.dtype.kind not in "iuf":
+                raise DwbenchError(f"{name}/{key} must be numeric, got dtype {node.dtype}", self.path)
 
     def sequence_names(self, split: str | None = None, subjects: Iterable[str] | None = None,
                        actions: Iterable[str] | None = None) -> list[str]:
@@ -168,11 +251,12 @@ class Sequence:
         self._g = group
         a = group.attrs
         self.name: str = name
-        self.subject: str = _str(a["subject"])
-        self.action: str = _str(a["action"])
-        self.subaction: int = int(a["subaction"])
-        self.split: str = _str(a["split"])
-        self.n_frames: int = int(a["n_frames"])
+        path = store.path
+        self.subject: str = _text(a, "subject", name, path)
+        self.action: str = _text(a, "action", name, path)
+        self.subaction: int = _whole(a, "subaction", name, path)
+        self.split: str = _text(a, "split", name, path)
+        self.n_frames: int = _whole(a, "n_frames", name, path, minimum=1)
         self.n_views: int = store.n_views
         self.fps: float = store.fps
         self._cameras: list[Camera] | None = None
@@ -185,7 +269,8 @@ class Sequence:
         """The V original-image cameras (world -> camera, mm, px)."""
         if self._cameras is None:
             c = self._g["cameras"]
-            K, R, t, dist, size = (c[k][()] for k in ("K", "R", "t", "dist", "image_size"))
+            K, R, t, dist, size = (checked_array(c[k][()], f"{self.name}/cameras/{k}", self._store.path)
+                                   for k in ("K", "R", "t", "dist", "image_size"))
             model = _str(c.attrs["dist_model"])
             names = json.loads(_str(c.attrs["names"]))
             try:
@@ -200,7 +285,7 @@ class Sequence:
     def gt3d(self) -> np.ndarray:
         """(T, J, 3) float32 ground-truth joints, mm, world frame."""
         if self._gt3d is None:
-            self._gt3d = self._g["gt3d"][()]
+            self._gt3d = checked_array(self._g["gt3d"][()], f"{self.name}/gt3d", self._store.path)
         return self._gt3d
 
     # -- 2D sources -----------------------------------------------------------------------------
@@ -235,10 +320,12 @@ class Sequence:
 
     def keypoints(self, source: str) -> tuple[np.ndarray, np.ndarray]:
         """2D joints (V, T, J, 2) px in the original images, and confidence (V, T, J) in [0, 1]."""
-        kp = self._read_small(source, "keypoints")
-        if not np.isfinite(kp).all():  # the writer never stores these: a damaged or hand-edited store
-            raise DwbenchError(f"{self.name}: source {source!r} has NaN or inf keypoints", self._store.path)
-        return kp, self._read_small(source, "confidence")
+        where = f"{self.name}/sources/{source}"
+        # the writer never stores non-finite values: a damaged or hand-edited store
+        kp = checked_array(self._read_small(source, "keypoints"), f"{where}/keypoints", self._store.path)
+        conf = checked_array(self._read_small(source, "confidence"), f"{where}/confidence", self._store.path,
+                             lo=0.0, hi=1.0)
+        return kp, conf
 
     def heatmap_mode(self, source: str) -> str:
         """``none``, ``dense`` or ``params``."""

@@ -66,7 +66,7 @@ def make_train_task(name: str, store, **options):
     if not cls.learned or not hasattr(cls, "train_task"):
         trained = ", ".join(n for n in available() if METHODS[n].learned and hasattr(METHODS[n], "train_task"))
         raise DwbenchError(f"method {name!r} is not trained (trainable: {trained or 'none'})")
-    return cls.train_task(store, **options)
+    return cls.train_task(store, **cls.check_train_options(options))
 
 
 def train_method(name: str, store, out, *, quiet: bool = False, options: dict | None = None, device: str = "cpu",

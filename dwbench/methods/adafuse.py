@@ -40,11 +40,12 @@ from ..errors import DwbenchError
 from ..geometry.camera import apply_affine, invert_affine, project, undistort_points
 from ..geometry.epipolar import fundamental_from_cameras
 from ..geometry.triangulation import triangulate_cameras
-from ..schedule import make_schedule
+from ..run_spec import RunSpec
 from ..train import check_compatible, load_model_file
 from . import register
 from .adafuse_net import (MAXV_THRESHOLD, ViewWeightNet, consistency_features, count_parameters, fuse_heatmaps,
                           normalise_heatmaps, parse_widths, weightnet_macs)
+from ..options import Option
 from .base import Method
 from .densewarper.decode import joint_2d_smooth_loss
 from .densewarper.fusion import epipolar_max, heatmap_cameras
@@ -149,16 +150,6 @@ def triangulate_fused(x: FrameInputs, fused: torch.Tensor, weights: torch.Tensor
 
 # -- the method ----------------------------------------------------------------------------------
 
-def _bool_option(value, name: str) -> bool:
-    if isinstance(value, bool):
-        return value
-    if str(value).lower() in ("true", "1", "yes"):
-        return True
-    if str(value).lower() in ("false", "0", "no"):
-        return False
-    raise DwbenchError(f"{METHOD}: {name} must be true or false, got {value!r}")
-
-
 def build_net(config: dict) -> ViewWeightNet:
     """The :class:`ViewWeightNet` of a task config (``widths``)."""
     return ViewWeightNet(parse_widths(config["widths"]))
@@ -180,15 +171,28 @@ class AdaFuse(Method):
     learned = True
     inputs = ("full", "sparse", "sync")
     predicts_subset = True
-    defaults: dict[str, Any] = {"interp": "slerp", "mcc_checkpoint": None, "weighted": False, "batch": 16}
+    OPTIONS = {"interp": Option("slerp", "how --input sync fills the frames between keyframes", choices=INTERPS),
+               "mcc_checkpoint": Option(None, "trained interp-mcc model, for interp=mcc"),
+               "weighted": Option(False, "weight the DLT by the learned view weights (default: the official "
+                                         "binary mask)"),
+               "batch": Option(16, "frames per forward", minimum=1)}
+    TRAIN_OPTIONS = {
+        "source": Option("gt", "2D source whose heatmaps are fused"),
+        "input": Option("full", "full (synchronous; also serves sync) or sparse (interleaved)",
+                        choices=("full", "sparse", "sync")),
+        "interval": Option(1, "frames between capture slots (sparse)", minimum=1),
+        "width": Option("cpu", "network width: cpu, official or conv,feat,dist,mlp"),
+        "loss": Option("mse", "training loss", choices=("mse", "smooth2d")),
+        "confidence": Option("own", "which view's confidence the weight net reads", choices=("own", "other")),
+        "frame_stride": Option(100, "use every n-th frame of the train split", minimum=1),
+        "val_frames": Option(64, "validation frames", minimum=1),
+        "cache_mb": Option(1024.0, "memory for cached training inputs (MB)", minimum=0),
+    }
     #: The paper's table: Adam, LR 1e-4, batch 4 (50 epochs there; the official code runs 2, the CPU default).
     train_defaults: dict[str, Any] = {"epochs": 2, "batch_size": 4, "lr": 1e-4, "checkpoint_every": 50}
 
     def __init__(self, **options):
         super().__init__(**options)
-        if self.options["interp"] not in INTERPS:
-            raise DwbenchError(f"{METHOD}: interp must be one of {', '.join(INTERPS)}, got {self.options['interp']!r}")
-        self.options["weighted"] = _bool_option(self.options["weighted"], "weighted")
         self._net: ViewWeightNet | None = None
         self._config: dict | None = None
 
@@ -328,8 +332,8 @@ class AdaFuseTrainTask:
         self._cache_items = int(cache_mb / max(item_mb, 1e-6))
 
     def _schedule(self, seq):
-        kind = "full" if self.input == "full" else "interleaved"
-        return make_schedule(kind, seq.n_frames, seq.n_views, interval=self._config["interval"], fps=seq.fps)
+        return RunSpec(input=self.input, interval=self._config["interval"]).schedule(seq.n_frames, seq.n_views,
+                                                                                     seq.fps)
 
     def _items(self, seq_index: int, seq, stride: int) -> np.ndarray:
         """Rows ``[sequence, output frame, view frames (V)]``."""

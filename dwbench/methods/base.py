@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..errors import DwbenchError
+from ..options import Option, check_options
 
 # The paper's label of each input regime.
 INPUT_TYPES = {"full": "Full", "sparse": "Sparse", "sync": "Interp"}
@@ -16,31 +17,49 @@ class Method:
     """A 3D pose method: from a sequence's 2D observations under a schedule to one pose per output frame.
 
     Subclasses set ``label`` (the name in tables), ``inputs`` (the ``--input`` regimes they support), ``learned``
-    (needs a ``checkpoint`` option) and ``defaults`` (every option they accept with its default value), and
-    implement :meth:`predict`.
+    (needs a ``checkpoint`` option) and ``OPTIONS`` (every option they accept, typed: :class:`dwbench.options.Option`;
+    ``defaults`` is derived from it), and implement :meth:`predict`. A learned method's ``TRAIN_OPTIONS`` are its
+    training task's options (checked by :meth:`check_train_options` before the task is built).
     """
 
     name: ClassVar[str] = ""
     label: ClassVar[str] = ""
     learned: ClassVar[bool] = False
     inputs: ClassVar[tuple[str, ...]] = ()
-    defaults: ClassVar[dict[str, Any]] = {}
+    OPTIONS: ClassVar[dict[str, Option]] = {}
+    TRAIN_OPTIONS: ClassVar[dict[str, Option]] = {}
+    defaults: ClassVar[dict[str, Any]] = {}   # derived: {name: OPTIONS[name].default}
     # True: predict() accepts ``frames`` (a subset of the output frames) and returns poses for those only, so
     # ``--eval-stride`` also saves compute (the runner leaves the other frames NaN in predictions.h5).
     predicts_subset: ClassVar[bool] = False
     # torch devices predict() can use (the runner sets ``self.device``); numpy methods run on the CPU
     devices: ClassVar[tuple[str, ...]] = ("cpu",)
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls.defaults = {k: o.default for k, o in cls.OPTIONS.items()}
+
+    @classmethod
+    def option_spec(cls) -> dict[str, Option]:
+        """Every option a run of this method accepts (``checkpoint`` added for learned methods)."""
+        spec = dict(cls.OPTIONS)
+        if cls.learned:
+            spec.setdefault("checkpoint", Option(None, "trained model (`dwbench train --out` folder or model.pt)"))
+        return spec
+
+    @classmethod
+    def check_options(cls, options: dict[str, Any]) -> dict[str, Any]:
+        """``options`` checked and coerced (:func:`dwbench.options.check_options`), defaults filled in."""
+        return check_options(f"method {cls.name!r}", cls.option_spec(), options)
+
+    @classmethod
+    def check_train_options(cls, options: dict[str, Any]) -> dict[str, Any]:
+        """Training task options checked and coerced; only those given are returned (the task has defaults)."""
+        checked = check_options(f"{cls.name} training", cls.TRAIN_OPTIONS, options)
+        return {k: checked[k] for k, v in options.items() if v is not None}
+
     def __init__(self, **options: Any):
-        given = {k: v for k, v in options.items() if v is not None}
-        known = dict(self.defaults)
-        if self.learned:
-            known.setdefault("checkpoint", None)
-        unknown = sorted(set(given) - set(known))
-        if unknown:
-            accepted = ", ".join(sorted(known)) or "none"
-            raise DwbenchError(f"method {self.name!r} has no option {unknown[0]!r} (accepted: {accepted})")
-        self.options: dict[str, Any] = {**known, **given}
+        self.options: dict[str, Any] = self.check_options(options)
         if self.learned and self.options.get("checkpoint") is None:
             raise DwbenchError(f"method {self.name!r} is learned: give --checkpoint (from `dwbench train`)")
 

@@ -14,6 +14,7 @@ import numpy as np
 from ..data.specs import skeleton
 from ..errors import DwbenchError
 from . import register
+from ..options import Option
 from .base import Method
 from .observations import capture_keypoints
 from .triangulate import triangulate_views
@@ -165,14 +166,12 @@ def _joint_parents(seq, n_joints: int) -> np.ndarray:
 class _Interpolate(Method):
     inputs = ("sync",)
     mode = "linear"
-    defaults = {"weighted": True}
+    OPTIONS = {"weighted": Option(True, "confidence-weighted DLT of the keyframes (false: unweighted, Algebraic)")}
     #: the interpolation's name in the label
     interp_label = "Lerp"
 
     def __init__(self, **options):
         super().__init__(**options)
-        if not isinstance(self.options["weighted"], bool):
-            raise DwbenchError(f"{self.name}: weighted must be true or false, got {self.options['weighted']!r}")
         # the label states the keyframes' weighting, like triangulate's ("Algebraic" = unweighted DLT)
         self.label = f"{'Triangulate (weighted)' if self.options['weighted'] else 'Algebraic'}+{self.interp_label}"
 

@@ -27,6 +27,7 @@ from ..errors import DwbenchError
 from ..schedule import make_schedule
 from ..train import check_compatible, load_model_file
 from . import register
+from ..options import Option
 from .base import Method
 from .interpolate import interpolate_keyframes, keyframe_poses
 from .mcc_net import MCCNet, mcc_interpolate
@@ -77,7 +78,18 @@ class InterpMCC(Method):
     label = "MCC-style (reconstructed, weighted keyframes)"
     learned = True
     inputs = ("sync",)
-    defaults: dict[str, Any] = {}
+    OPTIONS: dict[str, Option] = {}
+    TRAIN_OPTIONS = {
+        "source": Option("gt", "2D source of the keyframes"),
+        "input": Option("sync", "input regime (only sync)"),
+        "interval": Option(1, "frames between capture slots", minimum=1),
+        "window": Option(4, "keyframes the net reads on each side", minimum=1),
+        "width": Option(128, "hidden width", minimum=1),
+        "layers": Option(3, "hidden layers", minimum=1),
+        "velocity_weight": Option(0.5, "weight of the velocity term of the loss", minimum=0),
+        "frame_stride": Option(5, "use every n-th frame as an item's keyframe", minimum=1),
+        "max_val_sequences": Option(8, "validate on at most this many sequences", minimum=1),
+    }
     #: CPU-quick: a few thousand steps of a ~0.3 M-parameter net.
     train_defaults: dict[str, Any] = {"epochs": 10, "batch_size": 64, "lr": 1e-3, "checkpoint_every": 200}
 
@@ -156,7 +168,7 @@ class MCCTrainTask:
         self.val_names = val_names[:max_val_sequences]
         # Triangulating every frame gives the keyframe poses of every phase of the sync schedule at once.
         self.gt, self.tri, items = [], [], []
-        for i, name in enumerate(train_names):
+        for name in train_names:
             seq = self.store.sequence(name)
             if seq.n_frames <= self.spacing + 1:
                 continue

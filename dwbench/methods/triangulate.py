@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import DwbenchError
 from ..geometry.triangulation import triangulate_cameras
 from . import register
+from ..options import Option
 from .base import Method
 from .observations import FILLS, capture_keypoints, views_at_frames
 
@@ -55,14 +55,12 @@ class Triangulate(Method):
 
     label = "Triangulate"
     inputs = ("full", "sparse")
-    defaults = {"fill": "hold", "weighted": True}
+    OPTIONS = {"fill": Option("hold", "how a view's missing frames are filled from its captures", choices=FILLS),
+               "weighted": Option(True, "weight each view by its detector confidence (false: the paper's "
+                                        "Algebraic DLT)")}
 
     def __init__(self, **options):
         super().__init__(**options)
-        if self.options["fill"] not in FILLS:
-            raise DwbenchError(f"triangulate: fill must be one of {', '.join(FILLS)}, got {self.options['fill']!r}")
-        if not isinstance(self.options["weighted"], bool):
-            raise DwbenchError(f"triangulate: weighted must be true or false, got {self.options['weighted']!r}")
         # table rows must tell the variants apart: the paper's "Algebraic" is the unweighted DLT
         self.label = "Triangulate (weighted)" if self.options["weighted"] else "Algebraic"
         if self.options["fill"] == "linear":

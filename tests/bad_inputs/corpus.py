@@ -223,7 +223,7 @@ def case_store_nan_keypoints(tmp, ctx):
                 kp = ds[()]
                 kp[:] = np.nan
                 ds[...] = kp
-    return Case(_run(p, tmp / "out"), ("bad.h5", "nan or inf keypoints"), out=tmp / "out")
+    return Case(_run(p, tmp / "out"), ("bad.h5", "keypoints has nan or inf values"), out=tmp / "out")
 
 
 @case
@@ -438,8 +438,8 @@ def case_expmap_garbage(tmp, ctx):
 @case
 def case_3dhp_mat_without_annot3(tmp, ctx):
     root = _3dhp_root(tmp, mat={"annot2": np.zeros((3, 3))})
-    return Case(["prepare", "3dhp", "--root", str(root), "--quiet", "--out", str(tmp / "out.h5")], ("annot.mat", "annot3"),
-                out=tmp / "out.h5")
+    return Case(["prepare", "3dhp", "--root", str(root), "--quiet", "--out", str(tmp / "out.h5")],
+                ("annot.mat", "annot3"), out=tmp / "out.h5")
 
 
 @case

@@ -86,7 +86,8 @@ def fit_in_view(X: np.ndarray, cameras: list[Camera], up: np.ndarray = np.array(
             offset = shift * (np.cos(np.radians(d)) * e1 + np.sin(np.radians(d)) * e2)
             for yaw in yaws_deg:
                 R = _rotation_about(up, np.radians(yaw))
-                place = lambda A: (A - centre) @ R.T + centre + offset
+                def place(A, R=R, offset=offset):
+                    return (A - centre) @ R.T + centre + offset
                 frac, name = _outside_fraction(place(probe), cameras, margin_px)
                 if frac > 0:
                     worst = min(worst, (frac, name))

@@ -37,24 +37,16 @@ from ...schedule import spread_indices
 from ...errors import DwbenchError
 from ...train import check_compatible, load_model_file
 from .. import register
+from ...options import Option
 from ..base import Method
-from .groups import (Group, decode_targets, group_inputs, output_frames_of, schedule_groups, target_keypoints)
+from .groups import (GROUPINGS, Group, decode_targets, group_inputs, output_frames_of, schedule_groups,
+                     target_keypoints)
 from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per_group
 
 METHOD = "densewarper"
 # The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
 CPU_ARCH = {"channels": 16, "blocks": 2, "offset_stride": 4}
 OFFICIAL_ARCH = {"channels": 128, "blocks": 20, "offset_stride": 1}
-
-
-def _bool(value) -> bool:
-    if isinstance(value, bool):
-        return value
-    if str(value).lower() in ("1", "true", "yes", "on"):
-        return True
-    if str(value).lower() in ("0", "false", "no", "off", "none"):
-        return False
-    raise DwbenchError(f"{METHOD}: expected true/false, got {value!r}")
 
 
 def _fusion_of(model: DenseWarperModel) -> str:
@@ -99,19 +91,51 @@ class DenseWarper(Method):
     inputs = ("sparse", "full")
     devices = ("cpu", "cuda", "mps")
     predicts_subset = True
-    defaults: dict[str, Any] = {"ablation": "full", "grouping": "block", "stream": False, "fusion": "paper",
-                                "lam": 0.5, "weighted": False, "batch": 8}
+    OPTIONS = {
+        "ablation": Option("full", "none: replicated heatmaps; fusion: fused maps, no Warper; full: + Warpers",
+                           choices=ABLATIONS),
+        "grouping": Option("block", "the paper's block groups, or a sliding window per capture",
+                           choices=GROUPINGS),
+        "stream": Option(False, "run the sliding window capture by capture and time it"),
+        "fusion": Option("paper", "fused maps of the ablations without a checkpoint (a checkpoint brings its own)",
+                         choices=FUSIONS),
+        "lam": Option(0.5, "λ of the paper's fusion (ablations without a checkpoint)", minimum=0),
+        "weighted": Option(False, "weight the DLT by heatmap peaks (default off, like the official code)"),
+        "batch": Option(8, "groups per forward", minimum=1),
+    }
+    TRAIN_OPTIONS = {
+        "source": Option("gt", "2D source whose heatmaps are used"),
+        "input": Option("sparse", "input regime (only sparse)"),
+        "interval": Option(1, "frames between capture slots", minimum=1),
+        "window": Option(None, "non-uniform schedule: captures land at random in windows of this many frames",
+                         type=int, minimum=2),
+        "seed": Option(0, "seed of a non-uniform schedule", minimum=0),
+        "arch": Option("cpu", "Warper size: cpu (16 ch, 2 blocks, offsets at 1/4) or official (128 ch, 20 blocks)",
+                       choices=("cpu", "official")),
+        "channels": Option(None, "override the architecture's channels", type=int, minimum=1),
+        "blocks": Option(None, "override the architecture's residual blocks", type=int, minimum=1),
+        "offset_stride": Option(None, "override the offset resolution divisor", type=int, minimum=1),
+        "fusion": Option("paper", "fused maps the Warpers learn from", choices=FUSIONS),
+        "lam": Option(0.5, "λ of the paper's fusion", minimum=0),
+        "warp_input": Option("fused", "the map the warps move: fused (starts at fusion-only) or own (official)",
+                             choices=("fused", "own")),
+        "group_stride": Option(20, "use every n-th training group (official 20)", minimum=1),
+        "val_stride": Option(64, "validate on every n-th test group, spread over each clip", minimum=1),
+        "loss_target": Option("target-frame", "supervise with the target frame's pose or the view's own",
+                              choices=("target-frame", "own-frame")),
+        "max_val_sequences": Option(4, "validate on at most this many test sequences", minimum=1),
+        "cache_mb": Option(4096.0, "memory for cached training/validation inputs (MB; results unchanged)",
+                           minimum=0),
+    }
     train_defaults: dict[str, Any] = {"epochs": 3, "batch_size": 4, "lr": 1e-3, "lr_milestones": [2],
                                       "lr_gamma": 0.2, "checkpoint_every": 25}
 
     def __init__(self, **options):
         ablation = options.get("ablation") or "full"
-        if ablation not in ABLATIONS:
-            raise DwbenchError(f"{METHOD}: ablation must be one of {', '.join(ABLATIONS)}, got {ablation!r}")
         if ablation != "full" and options.get("checkpoint") is None:
             options = {**options, "checkpoint": ""}  # no learned part is used: nothing to load
         super().__init__(**options)
-        self.stream = _bool(self.options["stream"])
+        self.stream = self.options["stream"]
         self.grouping = "sliding" if self.stream else self.options["grouping"]
         self.label = self.row_label()
         self._model: DenseWarperModel | None = None
@@ -138,18 +162,11 @@ class DenseWarper(Method):
         parts = {"none": ["replicated, no fusion"], "fusion": ["fusion only"], "full": []}[o["ablation"]]
         if o["ablation"] != "none" and o["fusion"] != "paper":
             parts.append(f"{o['fusion']} fusion")
-        if _bool(o["weighted"]):
+        if o["weighted"]:
             parts.append("peak-weighted DLT")
         if self.stream:  # its own row: same poses as sliding batches, and a latency
             parts.append("streaming")
         return "DenseWarper" + (f" ({', '.join(parts)})" if parts else "")
-
-    def _fusion_option(self) -> str:
-        """The ``fusion`` option, checked (the ablations without a checkpoint and the Full references read it)."""
-        fusion = self.options["fusion"]
-        if fusion not in FUSIONS:
-            raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
-        return fusion
 
     # -- model --------------------------------------------------------------------------------
     def model_for(self, schedule, n_joints: int, heatmap_size: int) -> DenseWarperModel:
@@ -158,7 +175,7 @@ class DenseWarper(Method):
                 self._model, self._config = load_densewarper(self.options["checkpoint"], schedule)
                 self._model.ablation = "full"
             else:
-                fusion = self._fusion_option()
+                fusion = self.options["fusion"]
                 self._model = DenseWarperModel(n_views=schedule.n_views, n_joints=n_joints,
                                                heatmap_size=heatmap_size, lam=float(self.options["lam"]),
                                                fusion=fusion, ablation=self.options["ablation"],
@@ -207,7 +224,7 @@ class DenseWarper(Method):
                 chunk = groups[i:i + bs]
                 inp = group_inputs(seq, source, chunk, _fusion_of(model), model.lam)
                 refined = model(inp.h.to(self.device), inp.fused.to(self.device), slots=_slots(chunk))
-                out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, _bool(self.options["weighted"])))
+                out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, self.options["weighted"]))
         self._n_groups += len(groups)
         return np.concatenate(out)
 
@@ -220,7 +237,7 @@ class DenseWarper(Method):
         if ablation == "full":
             raise DwbenchError(f"{METHOD}: full input needs no warping; its references are --option ablation=none "
                                f"(own heatmaps) or ablation=fusion (epipolar fusion of exact heatmaps)")
-        fusion = self._fusion_option()
+        fusion = self.options["fusion"]
         M = seq.n_views
         out = []
         bs = int(self.options["batch"])
@@ -233,7 +250,7 @@ class DenseWarper(Method):
                 diag = torch.diagonal(inp.fused, dim1=1, dim2=2).permute(0, 4, 1, 2, 3)
                 maps = (inp.fused.sum(2) - diag) / (M - 1)
             out.append(decode_targets(maps.unsqueeze(2).to(self.device), groups, inp.affines, seq.cameras,
-                                      _bool(self.options["weighted"])))
+                                      self.options["weighted"]))
         self._n_groups += len(frames)
         return np.concatenate(out) if out else np.zeros((0, len(seq.gt3d[0]), 3), np.float32)
 
@@ -249,7 +266,7 @@ class DenseWarper(Method):
                 t0 = time.perf_counter()
                 inp = group_inputs(seq, source, [g], _fusion_of(model), model.lam)
                 refined = model(inp.h.to(self.device), inp.fused.to(self.device), slots=g.targets)
-                out.append(decode_targets(refined, [g], inp.affines, seq.cameras, _bool(self.options["weighted"])))
+                out.append(decode_targets(refined, [g], inp.affines, seq.cameras, self.options["weighted"]))
                 self._latency_ms.append((time.perf_counter() - t0) * 1000.0)
         self._n_groups += len(groups)
         return np.concatenate(out)
@@ -302,7 +319,7 @@ class DenseWarperTask:
                  lam=0.5, warp_input: str = "fused", group_stride=20, val_stride=64,
                  loss_target: str = "target-frame",
                  max_val_sequences=4, cache_mb=4096, **unknown):
-        from ...schedule import make_schedule
+        from ...run_spec import RunSpec
 
         if unknown:
             raise DwbenchError(f"{METHOD} training has no option {sorted(unknown)[0]!r}")
@@ -336,11 +353,10 @@ class DenseWarperTask:
         self.arch = {"n_views": self.store.n_views, "n_joints": len(self.store.joint_names),
                      "heatmap_size": self.size, "lam": float(lam), "fusion": fusion, "warp_input": warp_input,
                      **base}
-        kind = "nonuniform" if self.window else "interleaved"
+        spec = RunSpec(input="sparse", interval=self.interval, window=self.window, seed=self.seed)
 
         def schedule_for(seq):
-            return make_schedule(kind, seq.n_frames, self.store.n_views, interval=self.interval,
-                                 window=self.window, seed=self.seed, fps=seq.fps)
+            return spec.schedule(seq.n_frames, self.store.n_views, seq.fps)
 
         self._schedule_for = schedule_for
         self.items: list[tuple[str, Group]] = []
@@ -426,8 +442,8 @@ class DenseWarperTask:
             groups = [groups[i] for i in spread_indices(len(groups), self.val_stride)]
             for i in range(0, len(groups), 8):
                 chunk = groups[i:i + 8]
-                inp = self._cached(("val", name, i), lambda: group_inputs(seq, self.source, chunk,
-                                                                          self.arch["fusion"], self.arch["lam"]))
+                inp = self._cached(("val", name, i), lambda seq=seq, chunk=chunk: group_inputs(
+                    seq, self.source, chunk, self.arch["fusion"], self.arch["lam"]))
                 dev = model_device(model)
                 pred = decode_targets(model(inp.h.to(dev), inp.fused.to(dev)), chunk, inp.affines, seq.cameras)
                 gt = seq.gt3d[output_frames_of(chunk)]

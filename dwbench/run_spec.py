@@ -1,0 +1,92 @@
+"""The settings of one run's schedule and scoring, defined once (:class:`RunSpec`).
+
+``dwbench run``'s options, :func:`dwbench.runner.run`'s keywords, a sweep cell's ``run`` block and the rule from an
+input regime to a schedule kind all come from here. No torch: the CLI and the sweep planner use it light.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import DwbenchError
+from .options import Option, check_options
+
+INPUTS = ("full", "sparse", "sync")
+OUTPUTS = ("capture", "every-frame")
+
+
+def schedule_kind(input: str, window: int | None) -> str:
+    """The schedule kind of an ``--input`` regime: full -> full, sparse -> interleaved (nonuniform with a
+    window), sync -> sync."""
+    if input not in INPUTS:
+        raise DwbenchError(f"unknown input {input!r} (known: {', '.join(INPUTS)})")
+    if window is not None and input != "sparse":
+        raise DwbenchError(f"--window applies to --input sparse only, not {input!r}")
+    return {"full": "full", "sync": "sync"}.get(input, "interleaved" if window is None else "nonuniform")
+
+
+def _field(default: Any, help: str, **kw) -> Any:
+    return dataclasses.field(default=default, metadata={"option": Option(default, help, **kw)})
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What a run's schedule and scoring are (every field a ``dwbench run`` option of the same name).
+
+    Attributes:
+        input: ``full`` (all views every frame), ``sparse`` (interleaved) or ``sync`` (synchronised keyframes).
+        interval: K, frames between capture slots (1 = 20 ms at 50 fps).
+        window: X, non-uniform window in capture slots (sparse input only), or None.
+        source: the store's 2D source read by the method.
+        split: the split whose sequences are run.
+        eval_stride: score every n-th group, spread over each clip.
+        seed: seed of the schedule's random parts (non-uniform placement, jitter, drops).
+        output: output (and score) at ``capture`` frames or at ``every-frame``.
+        jitter_ms: capture-time jitter sigma (ms).
+        drop: probability that a capture is lost.
+    """
+
+    input: str = _field("full", "input regime", choices=INPUTS)
+    interval: int = _field(1, "frames between capture slots", minimum=1)
+    window: int | None = _field(None, "non-uniform window (capture slots)", type=int, minimum=2)
+    source: str = _field("gt", "2D source")
+    split: str = _field("test", "split whose sequences are run")
+    eval_stride: int = _field(1, "score every n-th group, spread over each clip", minimum=1)
+    seed: int = _field(0, "schedule seed", minimum=0)
+    output: str = _field("capture", "frames output and scored", choices=OUTPUTS)
+    jitter_ms: float = _field(0.0, "capture-time jitter sigma (ms)", minimum=0)
+    drop: float = _field(0.0, "probability a capture is lost", minimum=0)
+
+    def __post_init__(self):
+        checked = check_options("run", self.options(), dataclasses.asdict(self))
+        if not 0.0 <= checked["drop"] < 1.0:
+            raise DwbenchError(f"run: option drop={self.drop!r} is not a probability in [0, 1)")
+        for k, v in checked.items():  # coerced values (a YAML 0 for jitter_ms is 0.0)
+            object.__setattr__(self, k, v)
+        schedule_kind(self.input, self.window)
+
+    @classmethod
+    def options(cls) -> dict[str, Option]:
+        """The fields as typed options (what a sweep's ``run`` block and grid keys are checked against)."""
+        return {f.name: f.metadata["option"] for f in dataclasses.fields(cls)}
+
+    @classmethod
+    def defaults(cls) -> dict[str, Any]:
+        return {f.name: f.default for f in dataclasses.fields(cls)}
+
+    @property
+    def kind(self) -> str:
+        """The schedule kind (:func:`schedule_kind`)."""
+        return schedule_kind(self.input, self.window)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def schedule(self, n_frames: int, n_views: int, fps: float = 50.0):
+        """The :class:`dwbench.schedule.Schedule` of one sequence of ``n_frames`` frames."""
+        from .schedule import make_schedule
+
+        return make_schedule(self.kind, n_frames, n_views, interval=self.interval, window=self.window,
+                             seed=self.seed, fps=fps, jitter_ms=self.jitter_ms, drop=self.drop, output=self.output)
