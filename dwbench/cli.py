@@ -192,10 +192,21 @@ def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir):
     fmt = format_for(out, fmt)
     if standalone is None:
         standalone = bool(out and out.endswith(".tex"))
+    if out:  # a report never replaces what it reads
+        from pathlib import Path
+
+        from .outputs import refuse_own_input
+
+        refuse_own_input(out, [Path(d) / n for d in run_dirs
+                               for n in ("metrics.json", "predictions.h5", "schedule.json", "train_log.jsonl")])
     text = render(build_table(run_dirs, kind, metric, paper), fmt, standalone=standalone)
     if out:
-        with open(out, "w") as f:
+        import os
+
+        tmp = f"{out}.tmp-{os.getpid()}"
+        with open(tmp, "w") as f:
             f.write(text)
+        os.replace(tmp, out)  # atomic: a killed report leaves the old file or the new one
         click.echo(f"wrote {out}", err=True)
     else:
         click.echo(text, nl=False)
@@ -225,6 +236,8 @@ def _prepare_options(f):
     f = click.option("--source", "sources", multiple=True, default=("gt",), show_default=True,
                      help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N], or one the data provides.")(f)
     f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
+    f = click.option("--overwrite", is_flag=True, help="Replace a file at --out that is not a dwbench store (an "
+                     "existing store is replaced anyway; an input never is).")(f)
     return f
 
 

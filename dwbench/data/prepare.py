@@ -20,11 +20,12 @@ from ..errors import DwbenchError
 from ..geometry.camera import project
 from ..provenance import config_hash, provenance
 from .. import interrupts
+from ..outputs import refuse_foreign_file, refuse_own_input
 from . import specs
 from .heatmaps import (DEFAULT_TRUNCATE, check_truncate, crop_boxes, default_sigma, gt_modes, heatmap_affines,
                        heatmap_params)
 from .sequence import SequenceData, Source2D
-from .store import HEATMAP_MODES, SCHEMA_VERSION, SourceHeatmaps, StoreWriter
+from .store import HEATMAP_MODES, SCHEMA_VERSION, SourceHeatmaps, StoreWriter, is_store_file
 
 
 CROP_FROM = ("gt", "source")
@@ -171,7 +172,7 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
                 heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None,
                 truncate: float | None = DEFAULT_TRUNCATE, seed: int = 0, config: dict | None = None,
                 inputs: Iterable[str | os.PathLike] = (), quiet: bool = False, total: int | None = None,
-                jobs: int | None = 1, crop_from: str = "gt") -> Path:
+                jobs: int | None = 1, crop_from: str = "gt", overwrite: bool = False) -> Path:
     """Write the store ``out`` from ``sequences`` (crash-safe and resumable, see :class:`StoreWriter`).
 
     Args:
@@ -193,10 +194,15 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
             depends on its sequence only, so the store is identical for every ``jobs``.
         crop_from: ``gt`` (every source's heatmaps in the crop around the GT joints, like the official code) or
             ``source`` (each source in the crop around its own 2D joints, as a detector pipeline would crop).
+        overwrite: replace a file at ``out`` that is not a dwbench store (refused otherwise; an existing store is
+            replaced, and ``out`` may never be one of ``inputs``).
 
     Returns:
         the store path.
     """
+    inputs = list(inputs)
+    refuse_own_input(out, inputs)
+    refuse_foreign_file(out, is_store_file, "store", overwrite)
     if heatmaps not in HEATMAP_MODES:
         raise DwbenchError(f"unknown heatmap mode {heatmaps!r} (known: {', '.join(HEATMAP_MODES)})")
     if not sources:

@@ -102,6 +102,17 @@ def checked_array(value: np.ndarray, where: str, path, *, finite: bool = True, l
 
 # ==== reader ===================================================================================
 
+def is_store_file(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is an HDF5 file with the dwbench store schema attribute (what ``prepare`` may replace)."""
+    try:
+        if not h5py.is_hdf5(path):
+            return False
+        with h5py.File(path, "r") as f:
+            return _str(f.attrs.get("schema", "")) == SCHEMA
+    except (OSError, ValueError):
+        return False
+
+
 def open_store(path: str | os.PathLike) -> "Store":
     """Open a store for reading (also a context manager).
 
