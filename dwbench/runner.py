@@ -20,6 +20,7 @@ from .data.store import open_store
 from .device import device_for
 from .errors import DwbenchError
 from .methods import Method, get_method
+from .outputs import output_lock
 from .provenance import provenance
 from .run_spec import INPUTS, RunSpec, schedule_kind  # noqa: F401  (schedule_kind: part of this module's API)
 from .schedule import Schedule, spread_indices
@@ -63,7 +64,8 @@ def _check_out(out: Path) -> Path:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise DwbenchError("already exists and is not empty; remove it or choose another --out", out)
     tmp = parent / f".{out.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
+    for stale in parent.glob(f".{out.name}.tmp-*"):  # left by a killed run of this output (we hold its lock)
+        shutil.rmtree(stale, ignore_errors=True)
     try:
         tmp.mkdir()
     except OSError as e:
@@ -116,15 +118,18 @@ def run(store_path: str | os.PathLike, method: str | Method, *, out: str | os.Pa
             raise DwbenchError(f"no sequence in split {spec.split!r}", store.path)
         # Fail on impossible schedule parameters before creating anything.
         spec.schedule(store.sequence(names[0]).n_frames, store.n_views, store.fps)
-        tmp = _check_out(out)
-        try:
-            result = _run_into(tmp, store, names, m, spec, options=options, progress=progress)
-            if out.is_dir():
-                out.rmdir()  # empty (checked above): rename needs the name free
-            os.rename(tmp, out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        if not out.parent.is_dir():
+            raise DwbenchError("output folder's parent does not exist", out.parent)
+        with output_lock(out):  # a second run onto the same --out is refused, naming this one's PID
+            tmp = _check_out(out)
+            try:
+                result = _run_into(tmp, store, names, m, spec, options=options, progress=progress)
+                if out.is_dir():
+                    out.rmdir()  # empty (checked above): rename needs the name free
+                os.rename(tmp, out)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
     finally:
         store.close()
     return result

@@ -27,6 +27,7 @@ import torch
 
 from .device import device_for, to_device
 from .errors import DwbenchError
+from .outputs import output_lock
 from .provenance import provenance
 from .train_config import TrainConfig, lr_at  # noqa: F401  (part of this module's API)
 
@@ -116,13 +117,25 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
     Returns the final record (also saved as ``out_dir/model.pt``): method, config, train config,
     state_dict, validation history, provenance.
     """
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
     out = Path(out_dir)
+    created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise DwbenchError(f"cannot create the training folder: {e.strerror}", out) from None
+    try:
+        with output_lock(out):  # a second training into the same --out is refused, naming this one's PID
+            return _train(task, out, cfg, quiet=quiet, inputs=inputs, device=device)
+    except BaseException:
+        if created and out.is_dir() and not any(out.iterdir()):  # nothing was written: leave nothing behind
+            out.rmdir()
+        raise
+
+
+def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs: list, device: str) -> dict:
+    """:func:`train` inside the output's lock."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
     if not os.access(out, os.W_OK):
         raise DwbenchError("training folder is not writable", out)
 

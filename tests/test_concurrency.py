@@ -79,3 +79,46 @@ def test_store_held_open_for_writing_fails_fast(store, tmp_path):
     assert "held.h5" in lines[0] and "another process" in lines[0]
     assert not (tmp_path / "out").exists()
     assert elapsed < 55  # never hangs waiting for the lock (the timeout above would fire first)
+
+
+def _wait_until(cond, timeout=120.0):
+    deadline = time.time() + timeout
+    while not cond() and time.time() < deadline:
+        time.sleep(0.02)
+    return cond()
+
+
+def test_a_second_prepare_of_one_output_is_refused_naming_the_first(tmp_path):
+    """Issue 16: two prepares onto one --out: the second gets one line with the first's PID and exit 2, and the
+    first finishes untouched; nothing (no lock, no partial file) is left beside the output."""
+    out = tmp_path / "s.h5"
+    argv = ["prepare", "sample", "--quiet", "--max-frames", "120", "--source", "synthetic:sb-like", "--jobs", "1",
+            "--out", str(out)]
+    first = _dwbench(*argv)
+    lock = out.with_name(f".{out.name}.lock")
+    assert _wait_until(lambda: lock.exists() and lock.read_text().strip() == str(first.pid)), "first took no lock"
+    second = _dwbench(*argv)
+    _, err2 = second.communicate(timeout=120)
+    _, err1 = first.communicate(timeout=300)
+    assert first.returncode == 0, err1
+    assert second.returncode == 2 and len(err2.strip().splitlines()) == 1, err2
+    assert f"is being written by process {first.pid}" in err2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]
+
+
+@pytest.mark.parametrize("command", ["run", "train"])
+def test_run_and_train_refuse_an_output_another_process_writes(store, tmp_path, command):
+    """The lock every writer takes (dwbench.outputs.output_lock), held here as a first writer would."""
+    import os
+
+    from dwbench.outputs import output_lock
+
+    out = tmp_path / "o"
+    argv = {"run": ["run", "--store", str(store), "--method", "triangulate", "--quiet", "--out", str(out)],
+            "train": ["train", "--method", "interp-mcc", "--store", str(store), "--input", "sync", "--max-steps", "1",
+                      "--quiet", "--out", str(out)]}[command]
+    with output_lock(out):
+        p = _dwbench(*argv)
+        _, err = p.communicate(timeout=120)
+    assert p.returncode == 2 and f"is being written by process {os.getpid()}" in err, err
+    assert not out.exists() and sorted(x.name for x in tmp_path.iterdir()) == []

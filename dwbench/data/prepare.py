@@ -20,7 +20,7 @@ from ..errors import DwbenchError
 from ..geometry.camera import project
 from ..provenance import config_hash, provenance
 from .. import interrupts
-from ..outputs import refuse_foreign_file, refuse_own_input
+from ..outputs import output_lock, refuse_foreign_file, refuse_own_input
 from . import specs
 from .heatmaps import (DEFAULT_TRUNCATE, check_truncate, crop_boxes, default_sigma, gt_modes, heatmap_affines,
                        heatmap_params)
@@ -231,37 +231,38 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
     render = {"heatmaps": heatmaps, "size": int(heatmap_size), "crop_size": int(crop_size), "sigma": sigma,
               "truncate": truncate, "seed": int(seed), "crop_from": crop_from}
     skel = specs.skeleton("h36m17")
-    writer = None
-    with interrupts.deferred(), _progress(quiet) as bar, _Workers(workers) as pool:
-        task = bar.add_task(Path(out).name, total=total, frame_views=0)
+    with output_lock(out):  # one writer per output: a second one is refused, naming this one's PID
+        writer = None
+        with interrupts.deferred(), _progress(quiet) as bar, _Workers(workers) as pool:
+            task = bar.add_task(Path(out).name, total=total, frame_views=0)
 
-        def done(frame_views: int) -> None:
-            bar.update(task, advance=1, frame_views=bar.tasks[0].fields["frame_views"] + frame_views)
+            def done(frame_views: int) -> None:
+                bar.update(task, advance=1, frame_views=bar.tasks[0].fields["frame_views"] + frame_views)
 
-        for seq in sequences:
-            seq.validate()
-            if writer is None:
-                writer = StoreWriter(out, dataset=dataset, fps=seq.fps, n_views=seq.n_views,
-                                     joint_names=list(skel.names), joint_parents=list(skel.parents),
-                                     root_joint=skel.root, provenance=prov, part_key=key)
-            if seq.gt3d.shape[1] != skel.n_joints:
-                raise DwbenchError(f"{seq.name}: {seq.gt3d.shape[1]} joints, stores hold the {skel.n_joints} "
-                                   f"h36m17 joints")
-            if writer.has_part(seq.name):
-                done(seq.n_frames * seq.n_views)
-                continue
-            for name, fv in pool.submit(write_part, writer, seq, sources, render,
-                                        key=(seq.name, seq.n_frames * seq.n_views)):
+            for seq in sequences:
+                seq.validate()
+                if writer is None:
+                    writer = StoreWriter(out, dataset=dataset, fps=seq.fps, n_views=seq.n_views,
+                                         joint_names=list(skel.names), joint_parents=list(skel.parents),
+                                         root_joint=skel.root, provenance=prov, part_key=key)
+                if seq.gt3d.shape[1] != skel.n_joints:
+                    raise DwbenchError(f"{seq.name}: {seq.gt3d.shape[1]} joints, stores hold the {skel.n_joints} "
+                                       f"h36m17 joints")
+                if writer.has_part(seq.name):
+                    done(seq.n_frames * seq.n_views)
+                    continue
+                for name, fv in pool.submit(write_part, writer, seq, sources, render,
+                                            key=(seq.name, seq.n_frames * seq.n_views)):
+                    writer.adopt_part(name)
+                    done(fv)
+                interrupts.check()  # Ctrl-C / SIGTERM stop here, between whole parts
+            for name, fv in pool.drain():
                 writer.adopt_part(name)
                 done(fv)
-            interrupts.check()  # Ctrl-C / SIGTERM stop here, between whole parts
-        for name, fv in pool.drain():
-            writer.adopt_part(name)
-            done(fv)
-            interrupts.check()
-    if writer is None:
-        raise DwbenchError("no sequences to prepare (check the input folder and the subject filter)")
-    return writer.finish()
+                interrupts.check()
+        if writer is None:
+            raise DwbenchError("no sequences to prepare (check the input folder and the subject filter)")
+        return writer.finish()
 
 
 def write_part(writer: StoreWriter, seq: SequenceData, sources: list[str], render: dict) -> None:
