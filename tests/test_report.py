@@ -391,3 +391,47 @@ def test_plot_series_never_merge_two_runs_at_one_interval(tmp_path):
     assert len(series) == 2
     labels = _unique_run_labels([r1, r2])
     assert len(set(labels)) == 2
+
+
+def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, monkeypatch):
+    """Issue 15: every figure kind, rendered on a report of 22 runs over two 2D sources: the per-action figure is
+    at most ~2000 px wide, no two runs of one panel share colour and marker, and no legend box overlaps an axes'
+    plotting area; the training curve has a legend and no offset notation on its validation axis."""
+    from dwbench.report import plots
+
+    figs = {}
+    original = plots._save
+
+    def capture(fig, out):
+        fig.canvas.draw()
+        figs[out.name] = fig
+        return original(fig, out)
+
+    monkeypatch.setattr(plots, "_save", capture)
+    monkeypatch.setattr(plots._plt(), "close", lambda fig: None)
+    runs = [make_run(tmp_path, f"r{i}", f"Method{i % 7}", ["Sparse", "Full"][i % 2], ["sb", "gt"][i % 2],
+                     20.0 + i, interval=1 + (i % 3) * 5) for i in range(22)]
+    log = "\n".join(json.dumps({"step": s, "loss": 1.0 / (s + 1), **({"val_mpjpe_mm": 13.2 + s / 1e4}
+                                                                     if s % 20 == 0 else {})})
+                    for s in range(0, 100, 5))
+    (runs[0] / "train_log.jsonl").write_text(log + "\n")
+    files = write_plots(runs, tmp_path / "figs")
+    w, _ = _png_size(next(p for p in files if p.name == "per_action_mpjpe.png"))
+    assert w <= 2000, w
+    assert {"per_action_mpjpe", "vs_interval", "train_r0"} <= set(figs)
+    for name, fig in figs.items():
+        axes = [ax for ax in fig.axes if ax.get_visible()]
+        for ax in axes:
+            leg = ax.get_legend()
+            if leg is None:
+                continue
+            box = leg.get_window_extent()
+            for other in axes:
+                assert not box.overlaps(other.get_window_extent()), f"{name}: legend over an axes"
+            styles = [(tuple(h.get_color()) if not isinstance(h.get_color(), str) else h.get_color(), h.get_marker())
+                      for h in leg.legend_handles]
+            assert len(set(styles)) == len(styles), f"{name}: two legend entries look alike"
+    train = figs["train_r0"]
+    assert any(ax.get_legend() is not None for ax in train.axes), "the training curve has a legend"
+    val_ax = train.axes[1]
+    assert val_ax.yaxis.get_offset_text().get_text() == "", "offset notation on the validation axis"

@@ -66,25 +66,48 @@ def _add_point(series: dict, name: str, x: float, y: float, run: Run) -> None:
     series.setdefault(name, []).append((x, y))
 
 
+def _styles(n: int) -> list[dict]:
+    """``n`` distinct (colour, marker) styles: 20 colours of tab20 (pairs split so neighbours differ), then the
+    same colours with the next marker; no two series of one panel share both."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab20"]
+    colours = [cmap(i) for i in list(range(0, 20, 2)) + list(range(1, 20, 2))]
+    markers = ["o", "s", "^", "D", "v", "P", "X", "*"]
+    return [{"color": colours[i % 20], "marker": markers[(i // 20) % len(markers)]} for i in range(n)]
+
+
 def plot_per_action(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
-    """Grouped bars: one group per action (paper order) plus Avg, one bar per run. Returns the files."""
+    """Error per action (paper order) and Avg: one panel per 2D source (different detectors never share an
+    axis), one line of markers per run in a colour + marker no other run of its panel has, the legend beside
+    each panel. At most ~2000 px wide at the default DPI, whatever the number of runs. Returns the files."""
     plt = _plt()
     mkey, mtitle = METRICS[metric]
     names = [a for a in actions() if any(r.value(mkey, a) is not None for r in runs)]
     if not names:
         names = sorted({a for r in runs for a in ((r.get(mkey) or {}).get("per_action") or {})})
     labels = [action_short(a) for a in names] + ["Avg"]
-    width = 0.8 / max(len(runs), 1)
-    fig, ax = plt.subplots(figsize=(max(8.0, 0.7 * len(labels) * max(1, len(runs) / 3)), 4.2))
+    panels: dict[str, list[tuple[Run, str]]] = {}
+    for r, lab in zip(runs, _unique_run_labels(runs)):
+        panels.setdefault(source_title(r.source), []).append((r, lab))
+    n_rows = max(len(panels), 1)
+    tallest = max((len(v) for v in panels.values()), default=1)
+    fig, axes = plt.subplots(n_rows, 1, figsize=(9.0, max(3.2, 0.2 * tallest + 1.2) * n_rows), squeeze=False)
     x = np.arange(len(labels))
-    for i, (r, lab) in enumerate(zip(runs, _unique_run_labels(runs))):
-        vals = [r.value(mkey, a) for a in names] + [r.value(mkey)]
-        ax.bar(x - 0.4 + width * (i + 0.5), [np.nan if v is None else v for v in vals], width, label=lab)
-    ax.set_xticks(x, labels, rotation=45, ha="right")
-    ax.set_ylabel(mtitle)
-    ax.set_title(f"{mtitle} per action")
-    ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, ncol=min(3, len(runs)), loc="upper left", bbox_to_anchor=(0, -0.22))
+    for ax, (title, members) in zip(axes[:, 0], sorted(panels.items())):
+        for (r, lab), style in zip(members, _styles(len(members))):
+            vals = [r.value(mkey, a) for a in names] + [r.value(mkey)]
+            ax.plot(x, [np.nan if v is None else v for v in vals], linestyle="-", linewidth=0.8, markersize=5,
+                    label=lab.replace(f" [{title[5:]}]", ""), **style)
+        ax.axvspan(len(labels) - 1.5, len(labels) - 0.5, color="0.92", zorder=0)   # the Avg column
+        ax.set_xticks(x, labels, rotation=45, ha="right")
+        ax.set_xlim(-0.5, len(labels) - 0.5)
+        ax.set_ylabel(mtitle)
+        ax.set_title(f"{mtitle} per action, {title}", fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                  ncol=1 if len(members) <= 18 else 2)
+    fig.tight_layout()
     return _save(fig, out)
 
 
@@ -92,9 +115,9 @@ def _line_plot(series: dict[str, list[tuple[float, float]]], xlabel: str, ylabel
                out: Path) -> list[Path]:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for name, pts in series.items():
+    for (name, pts), style in zip(series.items(), _styles(len(series))):
         pts = sorted(pts)
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=name)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], label=name, **style)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -154,17 +177,22 @@ def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
     if not loss and not val:
         raise DwbenchError("no line with `step` and `loss`", log)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    handles = []
     if loss:
-        ax.plot(*zip(*loss), color="tab:blue", label="training loss")
+        handles += ax.plot(*zip(*loss), color="tab:blue", label="training loss")
         ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("loss", color="tab:blue")
     if val:
         ax2 = ax.twinx()
-        ax2.plot(*zip(*val), color="tab:red", marker="o", label="validation MPJPE")
+        handles += ax2.plot(*zip(*val), color="tab:red", marker="o", label="validation MPJPE (mm)")
         ax2.set_ylabel("validation MPJPE (mm)", color="tab:red")
+        ax2.ticklabel_format(axis="y", style="plain", useOffset=False)  # 13.2 mm, not "+1.32e1" and 0.0014
     ax.set_title(title or "training")
     ax.grid(alpha=0.3)
+    # above the axes: the curves fill the plot area
+    ax.legend(handles=handles, fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.08), ncol=2,
+              borderaxespad=0.0)
     return _save(fig, out)
 
 
