@@ -213,12 +213,13 @@ def test_ray_executor_on_an_existing_cluster_address(local_sweep, store, tmp_pat
 def test_cell_hashes_follow_the_code_not_the_commit(store, tmp_path, monkeypatch):
     import dwbench.provenance as prov
     import dwbench.sweep as sweep
+    import dwbench.sweep.plan  # noqa: F401  (where the plan reads the hashes)
 
     config = load_config(write_config(tmp_path, store))
     before = [c.hash for c in plan_sweep(config, tmp_path / "o").cells]
-    monkeypatch.setattr(sweep, "git_hash", lambda: "another-commit")  # e.g. a README-only commit
+    monkeypatch.setattr(sweep.plan, "git_hash", lambda: "another-commit")  # e.g. a README-only commit
     assert [c.hash for c in plan_sweep(config, tmp_path / "o").cells] == before
-    monkeypatch.setattr(sweep, "code_hash", lambda: "other-code")     # a change to dwbench's source
+    monkeypatch.setattr(sweep.plan, "code_hash", lambda: "other-code")     # a change to dwbench's source
     assert not set(c.hash for c in plan_sweep(config, tmp_path / "o").cells) & set(before)
     assert prov.code_hash() == prov.code_hash() and len(prov.code_hash()) == 16
 

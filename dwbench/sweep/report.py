@@ -1,0 +1,105 @@
+"""A sweep's index (``sweep.json``) and report (``report.md``/``.tex``/``.csv``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Iterable
+
+from .. import __version__
+from ..errors import DwbenchError
+from ..provenance import git_hash
+from .jobs import is_done, metrics_path
+from .plan import RUN_DEFAULTS, Job, Plan
+
+def write_index(plan: Plan, state: dict[str, dict], executor_name: str) -> Path:
+    """``OUT/sweep.json``: every training and cell (hash -> config, status, folder, metrics path, log)."""
+    def entry(job: Job) -> dict:
+        s = state.get(job.hash, {})
+        e = {"kind": job.kind, "config": job.config, "status": s.get("status"), "seconds": s.get("seconds"),
+             "dir": str(job.dir), "log": str(job.log)}
+        if job.kind == "run":
+            e.update(metrics=str(metrics_path(job)) if is_done(job) else None, train=job.needs, tables=job.tables)
+        if s.get("error"):
+            e["error"] = s["error"]
+        return e
+
+    index = {"dwbench": __version__, "git": git_hash(), "executor": executor_name, "notes": plan.notes,
+             "cells": {c.hash: entry(c) for c in plan.cells},
+             "trains": {h: entry(j) for h, j in plan.trains.items()}}
+    path = plan.out / "sweep.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(index, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _protocol(cell: Job) -> tuple:
+    """What a per-action row does not show: the schedule and scoring parameters of a cell."""
+    c = cell.config
+    return tuple((k, c[k]) for k in RUN_DEFAULTS if k not in ("input", "source"))
+
+
+def _protocol_title(protocol: tuple) -> str:
+    return ", ".join(f"{k} {v}" for k, v in protocol if v != RUN_DEFAULTS[k] or k == "interval")
+
+
+def default_tables(cells: list[Job]) -> list[tuple[str, str, list[Job]]]:
+    """Report tables of a plain sweep: (title, kind, metric, cells). Per-action MPJPE and P-MPJPE, one table per
+    schedule/scoring protocol (interval, window, seed...; a row shows only method, input type and 2D source),
+    plus the interval, non-uniform and ablation tables when the grid varies what they compare."""
+    groups: dict[tuple, list[Job]] = {}
+    for c in cells:
+        groups.setdefault(_protocol(c), []).append(c)
+    tables = []
+    for metric in ("mpjpe", "p-mpjpe"):
+        for protocol, group in groups.items():
+            tables.append((f"per-action ({metric}; {_protocol_title(protocol)})", "per-action", metric, group))
+    uniform = [c for c in cells if c.config["window"] is None]
+    if len({c.config["interval"] for c in uniform}) > 1:
+        tables.append(("interval (mpjpe)", "interval", "mpjpe", uniform))
+    if any(c.config["window"] is not None for c in cells):
+        tables.append(("nonuniform (mpjpe)", "nonuniform", "mpjpe", cells))
+    if any("ablation" in c.config["options"] for c in cells):
+        tables.append(("ablation (mpjpe)", "ablation", "mpjpe", cells))
+    return tables
+
+
+def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], *, paper: bool = False,
+                 notes: Iterable[str] = ()) -> list[Path]:
+    """``OUT/report.md``, ``report.tex`` and ``report.csv`` (tidy, with a ``table`` column) of the finished
+    cells, one table per (title, kind, metric, cells); a table no finished cell fits is listed with the
+    reason."""
+    import csv
+    import io
+
+    from ..report import build_table, render
+    from ..report.formats import TIDY_COLUMNS
+
+    md = ["# dwbench sweep report", ""]
+    tex = ["% dwbench sweep report: one table per section; \\input{} it into a document with booktabs", ""]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["table", *TIDY_COLUMNS], lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for title, kind, metric, cells in tables:
+        dirs = [str(metrics_path(c).parent) for c in cells if is_done(c)]
+        md += [f"## {title}", ""]
+        if not dirs:
+            md += ["_no finished cell for this table_", ""]
+            continue
+        try:
+            table = build_table(dirs, kind, metric, paper)
+        except DwbenchError as e:
+            md += [f"_not built: {e}_", ""]
+            continue
+        md += [render(table, "markdown"), ""]
+        tex += [f"% {title}", render(table, "latex"), ""]
+        for row in table.tidy():
+            w.writerow({"table": title, **row})
+    if plan.notes or notes:
+        md += ["## Notes", ""] + [f"- {n}" for n in [*notes, *plan.notes]] + [""]
+    paths = [plan.out / "report.md", plan.out / "report.tex", plan.out / "report.csv"]
+    for p, text in zip(paths, ["\n".join(md), "\n".join(tex), buf.getvalue()]):
+        p.write_text(text)
+    return paths
