@@ -280,3 +280,12 @@ def test_val_every_reaches_the_training(store, tmp_path):
     plan = plan_sweep(cfg, tmp_path / "out")
     (train,) = plan.trains.values()
     assert train.config["train"]["val_every"] == 1 and "val_every" not in train.config["options"]
+
+
+def test_every_report_row_names_its_cell(local_sweep):
+    import csv
+
+    d, out, result = local_sweep
+    rows = list(csv.DictReader((out / "report.csv").open()))
+    cells = {p.name for p in (out / "cells").iterdir()}
+    assert rows and all(r["run"] in cells for r in rows), {r["run"] for r in rows} - cells

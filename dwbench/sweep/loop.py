@@ -51,14 +51,16 @@ def execute_plan(plan: Plan, executor, *, retry_failed: bool = False, progress: 
 
     def describe():
         c = [state.get(j.hash, {}).get("status") for j in plan.cells]
-        return (f"cells done {sum(s in ('done', 'cached') for s in c)}/{n_cells} running {len(running)} "
-                f"failed {sum(s in ('failed', 'blocked') for s in c)}")
+        t = [state.get(h, {}).get("status") for h in plan.trains]
+        return (f"trainings done {sum(s in ('done', 'cached') for s in t)}/{len(t)}, "
+                f"cells done {sum(s in ('done', 'cached') for s in c)}/{n_cells}, running {len(running)}, "
+                f"failed {sum(s in ('failed', 'blocked') for s in c + t)}")
 
     running: dict[Any, Job] = {}
     used = 0
     if bar:
         bar.start()
-        task = bar.add_task(describe(), total=sum(j.kind == "run" for j in todo))
+        task = bar.add_task(describe(), total=len(todo))  # trainings and runs: both take time
     try:
         while todo or running:
             waiting = []
@@ -91,7 +93,7 @@ def execute_plan(plan: Plan, executor, *, retry_failed: bool = False, progress: 
                     (job.dir / FAILED).write_text(f"exit status {res['rc']}: {entry['error']}\n")
                     echo(f"failed {job.kind} {job.dir.name} ({entry['error']}); log: {job.log}")
                 state[job.hash] = entry
-                if bar and job.kind == "run":
+                if bar:
                     bar.advance(task)
             if bar:
                 bar.update(task, description=describe())

@@ -66,6 +66,17 @@ def default_tables(cells: list[Job]) -> list[tuple[str, str, list[Job]]]:
     return tables
 
 
+def _cell_of(run: str, dirs: list[str]) -> str:
+    """The cell folder name (``method-hash``) of a report row's run: the tables name a run by its folder, which
+    in a sweep is ``cells/<cell>/run`` (by the whole path where several share the name)."""
+    if run in ("", "paper"):
+        return run
+    if run == "run" and len(dirs) == 1:
+        return Path(dirs[0]).parent.name
+    p = Path(run)
+    return p.parent.name if p.name == "run" else run
+
+
 def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], *, paper: bool = False,
                  notes: Iterable[str] = ()) -> list[Path]:
     """``OUT/report.md``, ``report.tex`` and ``report.csv`` (tidy, with a ``table`` column) of the finished
@@ -95,8 +106,8 @@ def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], 
             continue
         md += [render(table, "markdown"), ""]
         tex += [f"% {title}", render(table, "latex"), ""]
-        for row in table.tidy():
-            w.writerow({"table": title, **row})
+        for row in table.tidy():  # every row names its cell folder (the run folders are all called `run`)
+            w.writerow({"table": title, **row, "run": _cell_of(row["run"], dirs)})
     if plan.notes or notes:
         md += ["## Notes", ""] + [f"- {n}" for n in [*notes, *plan.notes]] + [""]
     paths = [plan.out / "report.md", plan.out / "report.tex", plan.out / "report.csv"]
