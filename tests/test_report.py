@@ -435,3 +435,30 @@ def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, monkeypatch):
     assert any(ax.get_legend() is not None for ax in train.axes), "the training curve has a legend"
     val_ax = train.axes[1]
     assert val_ax.yaxis.get_offset_text().get_text() == "", "offset notation on the validation axis"
+
+
+@pytest.mark.parametrize("field, value, says", [
+    ("label", ["a", "b"], "field 'label' must be text"),
+    ("interval", "six", "field 'interval' must be a whole number"),
+    ("mpjpe_mm", [1, 2], "field 'mpjpe_mm' must be an object"),
+    ("mpjpe_mm", {"avg": "x", "per_action": {}, "all": 1.0}, "field mpjpe_mm.avg must be a number"),
+    ("mpjpe_mm", {"avg": 1.0, "per_action": {"Walking": "slow"}, "all": 1.0}, "per_action must map actions"),
+    ("model", "big", "field 'model' must be an object"),
+])
+def test_damaged_metrics_json_is_refused_naming_the_field(tmp_path, field, value, says):
+    d = make_run(tmp_path, "r", "Triangulate", "Sparse", "gt", 30.0)
+    m = json.loads((d / "metrics.json").read_text())
+    m[field] = value
+    (d / "metrics.json").write_text(json.dumps(m))
+    with pytest.raises(DwbenchError) as e:
+        build_table([d], "per-action", "mpjpe")
+    assert says in str(e.value) and "metrics.json" in str(e.value)
+
+
+def test_non_utf8_metrics_json_names_the_file(tmp_path):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "metrics.json").write_bytes(b"\xff\xfe{}")
+    with pytest.raises(DwbenchError, match="not UTF-8") as e:
+        build_table([d], "per-action", "mpjpe")
+    assert str(d / "metrics.json") in str(e.value)

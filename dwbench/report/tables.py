@@ -101,11 +101,49 @@ def load_run(run_dir: str | os.PathLike) -> Run:
         metrics = json.loads(f.read_text())
     except FileNotFoundError:
         raise DwbenchError("no metrics.json here (is this a run folder of `dwbench run`?)", path) from None
+    except UnicodeDecodeError:
+        raise DwbenchError("cannot read metrics.json: not UTF-8 text", f) from None
     except (OSError, json.JSONDecodeError) as e:
         raise DwbenchError(f"cannot read metrics.json: {e}", f) from None
     if not isinstance(metrics, dict):
         raise DwbenchError("metrics.json is not a JSON object", f)
+    _check_metrics(metrics, f)
     return Run(path=f.parent, name=f.parent.name, metrics=metrics)
+
+
+_TEXT_FIELDS = ("method", "label", "input", "input_type", "source", "dataset", "split")
+_NUMBER = (int, float)
+
+
+def _check_metrics(m: dict, f: Path) -> None:
+    """The fields the report reads have the types data_specs/metrics.schema.json gives them (a hand-edited or
+    foreign metrics.json fails here with the field named, not with a TypeError deep in a table)."""
+    def bad(field: str, want: str):
+        raise DwbenchError(f"metrics.json field {field!r} must be {want}, got {m.get(field)!r:.80}", f)
+
+    for k in _TEXT_FIELDS:
+        if k in m and m[k] is not None and not isinstance(m[k], str):
+            bad(k, "text")
+    for k in ("interval", "window", "eval_stride", "n_frames"):
+        if k in m and m[k] is not None and (isinstance(m[k], bool) or not isinstance(m[k], int)):
+            bad(k, "a whole number")
+    if "interval_ms" in m and m["interval_ms"] is not None and not isinstance(m["interval_ms"], _NUMBER):
+        bad("interval_ms", "a number")
+    for k, v in m.items():
+        if not (k.endswith("_mm") or k in ("pck150", "auc")) or k == "per_sequence_mpjpe_mm" or v is None:
+            continue
+        if not isinstance(v, dict):
+            bad(k, "an object with avg, per_action, all")
+        for sub in ("avg", "all"):
+            if sub in v and v[sub] is not None and (isinstance(v[sub], bool) or not isinstance(v[sub], _NUMBER)):
+                raise DwbenchError(f"metrics.json field {k}.{sub} must be a number, got {v[sub]!r:.80}", f)
+        pa = v.get("per_action", {})
+        if not isinstance(pa, dict) or not all(isinstance(x, _NUMBER) and not isinstance(x, bool)
+                                               for x in pa.values()):
+            raise DwbenchError(f"metrics.json field {k}.per_action must map actions to numbers", f)
+    for k in ("model", "schedule"):
+        if k in m and m[k] is not None and not isinstance(m[k], dict):
+            bad(k, "an object")
 
 
 def load_runs(run_dirs) -> list[Run]:
