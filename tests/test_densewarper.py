@@ -161,7 +161,7 @@ def test_cached_training_items_are_what_would_be_recomputed(store, tmp_path, fus
     assert cached._cache and not fresh._cache
     for a, b, c in zip(first, again, recomputed):
         assert torch.equal(a, b) and torch.equal(a, c)
-    train = {"source": SB, "input": "sparse", "interval": 1, "group_stride": 8, "val_stride": 16,
+    train = {"source": SB, "input": "sparse", "interval": 1, "group_stride": 45, "val_stride": 64,
              "max_val_sequences": 1, "channels": 4, "blocks": 1, "fusion": fusion}
     runs = [train_method("densewarper", store, tmp_path / str(mb), quiet=True, epochs=2, batch_size=2,
                          options={**train, "cache_mb": mb}) for mb in (0, 4096)]
