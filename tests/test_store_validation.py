@@ -45,10 +45,10 @@ def _nan_conf(f):
     d[...] = a
 
 
-def _conf_above_one(f):
+def _negative_conf(f):
     d = _seq(f)["sources/gt/confidence"]
     a = d[()]
-    a[1, 0, 4] = 7.0
+    a[1, 0, 4] = -0.5
     d[...] = a
 
 
@@ -72,7 +72,7 @@ CASES = {
     "nan-gt3d": (_nan_gt, "gt3d has NaN or inf values (1; first at index [3, 2, 1]"),
     "inf-keypoints": (_inf_kp, "sources/gt/keypoints has NaN or inf values"),
     "nan-confidence": (_nan_conf, "sources/gt/confidence has NaN or inf values"),
-    "confidence-above-1": (_conf_above_one, "confidence has outside [0.0, 1.0] values"),
+    "negative-confidence": (_negative_conf, "confidence has below 0.0 values"),
     "string-keypoints": (_string_kp, "keypoints must be numeric"),
     "subject-dataset": (_subject_as_dataset, "sequences/S1 must be a group of sequences"),
     "zero-frames": (_zero_frames, "attribute 'n_frames' must be >= 1, got 0"),
@@ -107,4 +107,4 @@ def test_good_store_still_opens(good):
     with open_store(good) as s:
         seq = s.sequence(s.sequence_names()[0])
         kp, conf = seq.keypoints("gt")
-        assert np.isfinite(seq.gt3d).all() and conf.max() <= 1.0
+        assert np.isfinite(seq.gt3d).all() and conf.min() >= 0.0

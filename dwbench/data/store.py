@@ -94,7 +94,8 @@ def checked_array(value: np.ndarray, where: str, path, *, finite: bool = True, l
         bad |= a > hi
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        what = "NaN or inf" if finite and not np.isfinite(a[idx]) else f"outside [{lo}, {hi}]"
+        what = "NaN or inf" if finite and not np.isfinite(a[idx]) else \
+            f"below {lo}" if hi is None else f"outside [{lo}, {hi}]"
         raise DwbenchError(f"{where} has {what} values ({int(bad.sum())}; first at index {list(idx)}: "
                            f"{a[idx]!r})", path)
     return a
@@ -334,8 +335,9 @@ class Sequence:
         where = f"{self.name}/sources/{source}"
         # the writer never stores non-finite values: a damaged or hand-edited store
         kp = checked_array(self._read_small(source, "keypoints"), f"{where}/keypoints", self._store.path)
+        # >= 0 (a detector's heatmap peak may exceed 1 by a few % where two modes overlap: Source2D)
         conf = checked_array(self._read_small(source, "confidence"), f"{where}/confidence", self._store.path,
-                             lo=0.0, hi=1.0)
+                             lo=0.0)
         return kp, conf
 
     def heatmap_mode(self, source: str) -> str:
