@@ -115,6 +115,13 @@ class WarperParams(nn.Module):
         return F.interpolate(o, size=size, mode="bilinear", align_corners=False)
 
 
+def _linear_weights(n_in: int, n_out: int, device, dtype) -> torch.Tensor:
+    """(n_out, n_in) matrix of ``F.interpolate``'s 1-D linear weights (``align_corners=False``): bilinear
+    upsampling is separable, so two such matmuls reproduce it."""
+    eye = torch.eye(n_in, dtype=dtype, device=device)[None]
+    return F.interpolate(eye, size=n_out, mode="linear", align_corners=False)[0].T.contiguous()
+
+
 class WarperReference(WarperParams):
     """Straightforward Warper: each branch's offsets, then a per-tap deformable conv (tests, benchmarks)."""
 
@@ -152,11 +159,9 @@ class Warper(WarperParams):
         ``(x, y)`` pairs, ``kron(U_w, I_2)^T`` (2w, 2W)."""
         key = (h, w, H, W, device, dtype)
         if key not in self._up_cache:
-            def lin(n_in: int, n_out: int) -> torch.Tensor:  # (n_out, n_in) rows = F.interpolate weights
-                eye = torch.eye(n_in, dtype=dtype, device=device)[None]
-                return F.interpolate(eye, size=n_out, mode="linear", align_corners=False)[0].T.contiguous()
-            kron = torch.kron(lin(w, W), torch.eye(2, dtype=dtype, device=device)).T.contiguous()
-            self._up_cache = {key: (lin(h, H), kron)}
+            eye2 = torch.eye(2, dtype=dtype, device=device)
+            kron = torch.kron(_linear_weights(w, W, device, dtype), eye2).T.contiguous()
+            self._up_cache = {key: (_linear_weights(h, H, device, dtype), kron)}
         return self._up_cache[key]
 
     def _base(self, H: int, W: int, device, dtype) -> torch.Tensor:
@@ -232,10 +237,8 @@ class WarperStrided(WarperParams):
         h, w = o.shape[-2:]
         key = ("up", h, w, H, W, o.device, o.dtype)
         if key not in self._up_cache:
-            def lin(n_in: int, n_out: int) -> torch.Tensor:  # (n_out, n_in) rows = F.interpolate weights
-                eye = torch.eye(n_in, dtype=o.dtype, device=o.device)[None]
-                return F.interpolate(eye, size=n_out, mode="linear", align_corners=False)[0].T.contiguous()
-            self._up_cache = {key: (lin(h, H), lin(w, W))}
+            self._up_cache = {key: (_linear_weights(h, H, o.device, o.dtype),
+                                    _linear_weights(w, W, o.device, o.dtype))}
         Uh, Uw = self._up_cache[key]
         return Uh @ o @ Uw.T
 
