@@ -57,10 +57,9 @@ def scored_mask(schedule: Schedule, eval_stride: int) -> np.ndarray:
 
 
 def _check_out(out: Path) -> Path:
-    """The temporary folder beside ``out``; raises when ``out`` cannot be created."""
+    """The temporary folder beside ``out`` (whose parent :func:`run` checked before taking the output's lock);
+    raises when ``out`` cannot be created."""
     parent = out.parent
-    if not parent.is_dir():
-        raise DwbenchError("output folder's parent does not exist", parent)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise DwbenchError("already exists and is not empty; remove it or choose another --out", out)
     tmp = parent / f".{out.name}.tmp-{os.getpid()}"
