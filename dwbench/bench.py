@@ -65,8 +65,9 @@ def run_benchmark(script: Path, *, quick: bool = False, timeout_s: float | None 
 
 
 def run_benchmarks(benchmarks_dir: str | os.PathLike | None = None, *, quick: bool = False,
-                   only: list[str] | None = None, timeout_s: float | None = None) -> dict:
-    """Every ``*.py`` of ``benchmarks_dir`` (sorted; ``only`` keeps those stems), one after the other.
+                   only: list[str] | None = None, timeout_s: float | None = None, progress: bool = False) -> dict:
+    """Every ``*.py`` of ``benchmarks_dir`` (sorted; ``only`` keeps those stems), one after the other
+    (``progress``: a bar over the scripts, on stderr).
 
     Returns:
         ``{"quick": bool, "machine": machine(), "benchmarks": {stem: run_benchmark(...)}}``.
@@ -82,5 +83,13 @@ def run_benchmarks(benchmarks_dir: str | os.PathLike | None = None, *, quick: bo
         scripts = [p for p in scripts if p.stem in only]
     if not scripts:
         raise DwbenchError("no benchmark script (*.py) here", d)
-    return {"quick": quick, "machine": machine(),
-            "benchmarks": {p.stem: run_benchmark(p, quick=quick, timeout_s=timeout_s) for p in scripts}}
+    from .console import progress_bar
+
+    results = {}
+    with progress_bar(progress, "scripts", transient=True) as bar:
+        task = bar.add_task("bench", total=len(scripts))
+        for p in scripts:
+            bar.update(task, description=f"bench {p.stem}")
+            results[p.stem] = run_benchmark(p, quick=quick, timeout_s=timeout_s)
+            bar.advance(task)
+    return {"quick": quick, "machine": machine(), "benchmarks": results}

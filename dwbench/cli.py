@@ -13,15 +13,18 @@ import click
 
 from .device import DEVICES
 from .errors import DwbenchError
-from .run_spec import INPUTS, OUTPUTS, RunSpec
+from .run_spec import INPUTS, SCORE_AT, RunSpec
 
 
 class _Group(click.Group):
     """Top-level group that turns expected failures into one line and exit status 2."""
 
     def invoke(self, ctx):
+        from .interrupts import sigterm_as_interrupt
+
         try:
-            return super().invoke(ctx)
+            with sigterm_as_interrupt():  # a job runner's SIGTERM stops a command like Ctrl-C, nothing left behind
+                return super().invoke(ctx)
         except DwbenchError as e:
             if ctx.obj and ctx.obj.get("verbose"):
                 raise
@@ -87,6 +90,15 @@ class _MethodChoice(click.Choice):
         pass
 
 
+def renamed(old: str, new: str):
+    """A hidden option ``old`` that refuses itself with a pointer to ``new`` (one line, exit 2)."""
+    def refuse(ctx, param, value):
+        if value is not None:
+            raise click.UsageError(f"{old} was renamed {new} (same values)")
+
+    return click.option(old, hidden=True, expose_value=False, callback=refuse, default=None, is_eager=True)
+
+
 @cli.command("schedule", epilog="""\b
 Example:
   dwbench schedule interleaved --interval 2 --views 4 --frames 48 --show
@@ -100,21 +112,22 @@ Example:
 @click.option("--fps", type=POSITIVE, default=50.0, show_default=True, help="Frame rate (Hz).")
 @click.option("--jitter-ms", type=NON_NEGATIVE, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
 @click.option("--drop", type=PROBABILITY, default=0.0, show_default=True, help="Probability a capture is lost.")
-@click.option("--output", type=click.Choice(["capture", "every-frame"]), default="capture", show_default=True)
+@click.option("--score-at", type=click.Choice(SCORE_AT), default=RunSpec.score_at, show_default=True,
+              help="A pose at capture frames, or at every frame.")
+@renamed("--output", "--score-at")
 @click.option("--show", is_flag=True, help="Print the timeline (views x frames).")
 @click.option("--plot", type=click.Path(dir_okay=False), default=None, help="Draw the timeline into a PNG.")
-def schedule_cmd(kind, interval, window, seed, views, frames, fps, jitter_ms, drop, output, show, plot):
+def schedule_cmd(kind, interval, window, seed, views, frames, fps, jitter_ms, drop, score_at, show, plot):
     """Show which view captures which frame under a schedule KIND."""
-    from rich.console import Console
-
+    from .console import results_console
     from .schedule import make_schedule
     from .schedule_view import plot_timeline, summary, timeline_text
 
     s = make_schedule(kind, frames, views, interval=interval, window=window, seed=seed, fps=fps,
-                      jitter_ms=jitter_ms, drop=drop, output=output)
+                      jitter_ms=jitter_ms, drop=drop, output=score_at)
     click.echo(summary(s))
     if show:
-        Console(highlight=False).print(timeline_text(s))
+        results_console().print(timeline_text(s))
     if plot:
         plot_timeline(s, plot)
         click.echo(f"wrote {plot}")
@@ -142,8 +155,9 @@ Example:
               help="Method option (repeatable); `dwbench options METHOD` lists them.")
 @click.option("--seed", type=SEED, default=RunSpec.seed, show_default=True,
               help="Schedule seed (nonuniform, jitter, drop).")
-@click.option("--output", type=click.Choice(OUTPUTS), default=RunSpec.output, show_default=True,
-              help="Output (and score) at capture frames, or at every frame.")
+@click.option("--score-at", type=click.Choice(SCORE_AT), default=RunSpec.score_at, show_default=True,
+              help="Output a pose (and score it) at capture frames, or at every frame.")
+@renamed("--output", "--score-at")
 @click.option("--jitter-ms", type=NON_NEGATIVE, default=RunSpec.jitter_ms, show_default=True,
               help="Capture-time jitter sigma (ms).")
 @click.option("--drop", type=PROBABILITY, default=RunSpec.drop, show_default=True,
@@ -153,12 +167,12 @@ Example:
 @click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
               help="Where a torch method runs (auto: CUDA when present; numpy methods use the CPU).")
 def run_cmd(store, method, input_, interval, window, source, split, eval_stride, fill, checkpoint, option, seed,
-            output, jitter_ms, drop, out, quiet, device):
+            score_at, jitter_ms, drop, out, quiet, device):
     """Run a METHOD on a store's split and write predictions, schedule and metrics to --out."""
     from .runner import method_options, run
 
     spec = RunSpec(input=input_, interval=interval, window=window, source=source, split=split,
-                   eval_stride=eval_stride, seed=seed, output=output, jitter_ms=jitter_ms, drop=drop)
+                   eval_stride=eval_stride, seed=seed, score_at=score_at, jitter_ms=jitter_ms, drop=drop)
     m = run(store, method, out=out, spec=spec, options=method_options(option, fill=fill, checkpoint=checkpoint),
             progress=not quiet, device=device)
     click.echo(f"{m['label']} ({m['input_type']}, interval {m['interval']}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
@@ -185,7 +199,8 @@ Examples:
               help="LaTeX: a whole compilable document (default: on when --out ends with .tex).")
 @click.option("--plots", "plots_dir", type=click.Path(file_okay=False), default=None,
               help="Also write figures (PNG and PDF) into this folder.")
-def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir):
+@click.option("--quiet", is_flag=True, help="No progress bar (drawn while --plots renders).")
+def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir, quiet):
     """Tables (and figures) from run folders of `dwbench run`."""
     from .report import build_table, format_for, render, write_plots
 
@@ -211,7 +226,7 @@ def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir):
     else:
         click.echo(text, nl=False)
     if plots_dir:
-        for p in write_plots(run_dirs, plots_dir, metric):
+        for p in write_plots(run_dirs, plots_dir, metric, progress=not quiet):
             click.echo(f"wrote {p}", err=True)
 
 
@@ -241,7 +256,7 @@ def _prepare_options(f):
     return f
 
 
-def _store_options(opts: dict) -> dict:
+def _build_options(opts: dict) -> dict:
     """The ``_prepare_options`` of a command as :func:`dwbench.data.prepare.build_store` keywords."""
     opts = dict(opts)
     opts["sources"] = list(opts["sources"])
@@ -269,11 +284,11 @@ Example:
   dwbench prepare sample --out runs/sample_sb.h5 --source gt --source synthetic:sb-like --heatmaps dense""")
 @_prepare_options
 @click.option("--max-frames", type=COUNT, default=None, help="Keep only the first N frames of each sequence.")
-def prepare_sample_cmd(out, max_frames, **store):
+def prepare_sample_cmd(out, max_frames, **build_opts):
     """The embedded sample: 10 s of every action of S1 (train) and S9 (test), real Human3.6M cameras."""
     from .data.prepare import prepare_sample
 
-    path = prepare_sample(out, max_frames=max_frames, **_store_options(store))
+    path = prepare_sample(out, max_frames=max_frames, **_build_options(build_opts))
     click.echo(f"wrote {path}")
 
 
@@ -289,12 +304,12 @@ Example:
 @click.option("--max-frames", type=COUNT, default=None, help="Keep only the first N frames of each sequence.")
 @click.option("--skip-outside", is_flag=True, help="Leave out (with a warning) sequences with a joint outside "
               "an image, instead of stopping.")
-def prepare_motion_cmd(out, motion_dir, subjects, rig, max_frames, skip_outside, **store):
+def prepare_motion_cmd(out, motion_dir, subjects, rig, max_frames, skip_outside, **build_opts):
     """Human3.6M motion (../shared/data/h36m_motion) seen by a camera rig (default: the real H36M cameras)."""
     from .data.prepare import prepare_motion
 
     path = prepare_motion(motion_dir, out, subjects=_csv(subjects), rig=rig, max_frames=max_frames,
-                          skip_outside=skip_outside, **_store_options(store))
+                          skip_outside=skip_outside, **_build_options(build_opts))
     click.echo(f"wrote {path}")
 
 
@@ -304,11 +319,10 @@ Example:
 @click.argument("store", type=click.Path(dir_okay=False))
 def inspect_cmd(store):
     """Show what a STORE holds: subjects, actions, frames, views, 2D sources and their error, size."""
-    from rich.console import Console
-
+    from .console import results_console
     from .data.store_summary import inspect_store, inspect_table
 
-    Console().print(inspect_table(inspect_store(store)))
+    results_console().print(inspect_table(inspect_store(store)))
 
 
 def _csv(text: str | None) -> list[str] | None:
@@ -336,14 +350,14 @@ Examples:
 @click.option("--split", type=click.Choice(["train", "test", "all"]), default="all", show_default=True,
               help="Keep only the sequences of this split (train S1,S5-S8; test S9,S11).")
 def prepare_h36m_cmd(out, positions_3d, positions_2d, toolbox_pkl, toolbox_cameras, mmpose_npz, mmpose_cameras,
-                     expmap_dir, subjects, split, **store):
+                     expmap_dir, subjects, split, **build_opts):
     """Human3.6M from a published release (VideoPose3D, H36M-Toolbox, mmpose or the exp-map text files)."""
-    from .data.converters.prepare import prepare_h36m
+    from .data.converters.releases import prepare_h36m
 
     path = prepare_h36m(out, split=split, subjects=_csv(subjects), positions_3d=positions_3d,
                         positions_2d=list(positions_2d), toolbox_pkl=toolbox_pkl, toolbox_cameras=toolbox_cameras,
                         mmpose_npz=mmpose_npz, mmpose_cameras=mmpose_cameras, expmap_dir=expmap_dir,
-                        **_store_options(store))
+                        **_build_options(build_opts))
     click.echo(f"wrote {path}")
 
 
@@ -356,15 +370,15 @@ Examples:
 @click.option("--views", default="0,2,7,8", show_default=True, help="Comma-separated camera indices.")
 @click.option("--test", is_flag=True, help="The monocular test set TS*/annot_data.mat instead.")
 @click.option("--subjects", default=None, help="Comma-separated subjects, e.g. S1,S2 or TS1 [default: all].")
-def prepare_3dhp_cmd(out, root, views, test, subjects, **store):
+def prepare_3dhp_cmd(out, root, views, test, subjects, **build_opts):
     """MPI-INF-3DHP: training sequences seen by the chosen views, or the test set."""
-    from .data.converters.prepare import prepare_3dhp
+    from .data.converters.releases import prepare_3dhp
 
     try:
         view_list = tuple(int(v) for v in _csv(views) or ())
     except ValueError:
         raise click.BadParameter(f"--views must be comma-separated integers, got {views!r}") from None
-    path = prepare_3dhp(root, out, views=view_list, test=test, subjects=_csv(subjects), **_store_options(store))
+    path = prepare_3dhp(root, out, views=view_list, test=test, subjects=_csv(subjects), **_build_options(build_opts))
     click.echo(f"wrote {path}")
 
 
@@ -515,14 +529,15 @@ Example:
               help="Folder of benchmark scripts [default: benchmarks/ of the source tree].")
 @click.option("--only", default=None, help="Comma-separated benchmark names (script stems).")
 @click.option("--timeout", "timeout_s", type=POSITIVE, default=None, help="Seconds allowed per benchmark.")
-def bench_cmd(quick, benchmarks_dir, only, timeout_s):
+@click.option("--quiet", is_flag=True, help="No progress bar (on stderr; the JSON goes to stdout).")
+def bench_cmd(quick, benchmarks_dir, only, timeout_s, quiet):
     """Run every benchmark script and print one JSON summary (each result or error, and the machine)."""
     import json
 
     from .bench import run_benchmarks
 
-    click.echo(json.dumps(run_benchmarks(benchmarks_dir, quick=quick, only=_csv(only), timeout_s=timeout_s),
-                          indent=2))
+    click.echo(json.dumps(run_benchmarks(benchmarks_dir, quick=quick, only=_csv(only), timeout_s=timeout_s,
+                                         progress=not quiet), indent=2))
 
 
 @cli.command("demo", epilog="""\b
@@ -538,7 +553,12 @@ def demo_cmd(out, max_frames, quiet):
     """Prepare the embedded sample, train briefly, run every method, report (tables + figures)."""
     from .demo import run_demo
 
-    run_demo(out, max_frames=max_frames, quiet=quiet, echo=click.echo)
+    summary = run_demo(out, max_frames=max_frames, quiet=quiet, echo=click.echo)
+    for log in summary["failed"]:
+        click.echo(f"failed: see {log}", err=True)
+    if summary["failed"]:
+        click.echo(f"dwbench: {len(summary['failed'])} demo job(s) failed; fix the cause and rerun", err=True)
+        sys.exit(1)
 
 
 def main(argv: list[str] | None = None) -> None:

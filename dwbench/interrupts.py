@@ -46,6 +46,12 @@ def deferred():
         raise KeyboardInterrupt
 
 
+def pending() -> bool:
+    """Whether SIGINT or SIGTERM arrived inside :func:`deferred` and was not yet raised (for a caller that
+    must save its state before it stops: a training's checkpoint)."""
+    return bool(_pending)
+
+
 def check() -> None:
     """Raise ``KeyboardInterrupt`` if SIGINT or SIGTERM arrived inside :func:`deferred`."""
     if _pending:
@@ -66,4 +72,35 @@ def worker_init() -> None:
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     except (OSError, AttributeError):  # not Linux: workers end when their queue closes
+        pass
+
+
+def _raise_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """Within the block SIGTERM raises ``KeyboardInterrupt`` like Ctrl-C (by default the process dies on the
+    spot, its ``finally`` blocks unrun, so a run's temporary folder or a sweep's children were left behind).
+    Every command's cleanup is written for ``KeyboardInterrupt``; :func:`deferred` blocks still defer both. The
+    previous handler is restored after the block (a command called in-process leaves its caller as it was)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """``preexec_fn`` of a child process: Linux sends it ``sig`` when the thread that started it dies (a sweep's
+    job processes get SIGTERM, stop cleanly and leave a resumable state when their sweep is SIGKILLed)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
         pass

@@ -98,18 +98,18 @@ class Option:
         return out
 
 
-def check_options(owner: str, spec: dict[str, Option], given: dict[str, Any]) -> dict[str, Any]:
-    """Every option of ``spec`` with its value: ``given`` (``None`` = not given) coerced, else the default.
+def check_options(owner: str, declared: dict[str, Option], given: dict[str, Any]) -> dict[str, Any]:
+    """Every option of ``declared`` with its value: ``given`` (``None`` = not given) coerced, else the default.
 
     Raises :class:`DwbenchError` naming ``owner`` (``"method 'triangulate'"``), the option, the value and what
     is accepted, for an unknown option or a value of the wrong kind.
     """
-    unknown = sorted(k for k, v in given.items() if k not in spec and v is not None)
+    unknown = sorted(k for k, v in given.items() if k not in declared and v is not None)
     if unknown:
-        names = ", ".join(sorted(spec)) or "none"
+        names = ", ".join(sorted(declared)) or "none"
         raise DwbenchError(f"{owner} has no option {unknown[0]!r} (accepted: {names})")
     out = {}
-    for name, opt in spec.items():
+    for name, opt in declared.items():
         value = given.get(name)
         if value is None:
             out[name] = opt.default
@@ -121,11 +121,11 @@ def check_options(owner: str, spec: dict[str, Option], given: dict[str, Any]) ->
     return out
 
 
-def describe(spec: dict[str, Option]) -> list[str]:
+def describe(declared: dict[str, Option]) -> list[str]:
     """One line per option: ``name  (accepts, default D)  help``."""
-    width = max((len(k) for k in spec), default=0)
+    width = max((len(k) for k in declared), default=0)
     lines = []
-    for name, opt in sorted(spec.items()):
+    for name, opt in sorted(declared.items()):
         default = "none" if opt.default is None else str(opt.default).lower() if isinstance(opt.default, bool) \
             else str(opt.default)
         lines.append(f"  {name:<{width}}  {opt.help} ({opt.accepted()}; default {default})")

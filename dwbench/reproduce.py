@@ -20,18 +20,18 @@ from .sweep import Plan, run_sweep
 SPEC = "reproduce.yaml"
 
 
-def load_spec(path: str | os.PathLike | None = None) -> dict:
+def load_recipe(path: str | os.PathLike | None = None) -> dict:
     """The built-in reproduce configuration (``data_specs/reproduce.yaml``) or the one at ``path``."""
     import yaml
 
     path = Path(path) if path else data_specs_dir() / SPEC
     try:
-        spec = yaml.safe_load(path.read_text())
+        recipe = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as e:
         raise DwbenchError(f"cannot read the reproduce configuration ({type(e).__name__})", path) from None
-    if not isinstance(spec, dict) or not isinstance(spec.get("tables"), list):
+    if not isinstance(recipe, dict) or not isinstance(recipe.get("tables"), list):
         raise DwbenchError("a reproduce configuration needs a `tables:` list", path)
-    return spec
+    return recipe
 
 
 def main_source(sources: list[str]) -> str:
@@ -57,25 +57,25 @@ def _merge(base: dict, extra: dict) -> dict:
 
 
 def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: Iterable[str] | None = None,
-                     spec: dict | None = None) -> tuple[dict, list[str]]:
+                     recipe: dict | None = None) -> tuple[dict, list[str]]:
     """The sweep configuration of ``dwbench reproduce`` on ``store`` and notes on what it leaves out.
 
     Args:
         store: the store path; its 2D sources replace ``source: all`` / ``source: main``.
-        quick: apply the spec's ``quick`` overrides (few training steps, ``eval_stride``, raised so that about
+        quick: apply the recipe's ``quick`` overrides (few training steps, ``eval_stride``, raised so that about
             ``eval_frames`` frames of the split are scored per cell).
         methods: restrict to these methods (default: every one in the registry).
-        spec: a loaded reproduce YAML (default :func:`load_spec`).
+        recipe: a loaded reproduce YAML (default :func:`load_recipe`).
     Returns:
         (config for :func:`dwbench.sweep.run_sweep`, notes). Every grid carries ``table: <kind>``.
     """
     from .data.store import open_store
     from .methods import available
 
-    spec = spec or load_spec()
+    recipe = recipe or load_recipe()
     with open_store(store) as s:
         sources = s.sources()
-        split = (spec.get("run") or {}).get("split", "test")
+        split = (recipe.get("run") or {}).get("split", "test")
         # only --quick sizes its stride by the split (reading every sequence's length)
         test_frames = sum(s.sequence(n).n_frames for n in s.sequence_names(split=split)) if quick else 0
     main = main_source(sources)
@@ -84,7 +84,7 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
     unknown = sorted(allowed - registry)
     notes = [f"skipped {m}: not in the method registry" for m in unknown]
     grids, dropped = [], set()
-    for table in spec["tables"]:
+    for table in recipe["tables"]:
         for grid in table["grid"] if isinstance(table["grid"], list) else [table["grid"]]:
             grid = dict(grid)
             wanted = grid["method"] if isinstance(grid["method"], list) else [grid["method"]]
@@ -99,10 +99,10 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
               for m in sorted(dropped) if m not in unknown]
     if not grids:
         raise DwbenchError("no method of the reproduce configuration is available", store)
-    config = {"store": str(Path(store).resolve()), "run": dict(spec.get("run") or {}),
-              "train": dict(spec.get("train") or {}), "grid": grids}
+    config = {"store": str(Path(store).resolve()), "run": dict(recipe.get("run") or {}),
+              "train": dict(recipe.get("train") or {}), "grid": grids}
     if quick:
-        q = spec.get("quick") or {}
+        q = recipe.get("quick") or {}
         config["run"].update(q.get("run") or {})
         config["train"] = _merge(config["train"], q.get("train") or {})
         if q.get("train_cpus"):
@@ -113,12 +113,12 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
     return config, sorted(set(notes))
 
 
-def report_tables(spec: dict) -> Callable[[Plan], list]:
-    """``tables`` hook of :func:`dwbench.sweep.run_sweep`: each table of the spec, for each of its metrics, over
+def report_tables(recipe: dict) -> Callable[[Plan], list]:
+    """``tables`` hook of :func:`dwbench.sweep.run_sweep`: each table of the recipe, for each of its metrics, over
     the cells its grids produced."""
     def tables(plan: Plan) -> list:
         return [(f"{t['name']} ({metric})", t["name"], metric, [c for c in plan.cells if t["name"] in c.tables])
-                for t in spec["tables"] for metric in t.get("metrics", ["mpjpe"])]
+                for t in recipe["tables"] for metric in t.get("metrics", ["mpjpe"])]
     return tables
 
 
@@ -128,10 +128,10 @@ def reproduce(store: str | os.PathLike, out: str | os.PathLike, *, quick: bool =
               echo: Callable[[str], None] = print) -> dict:
     """Run the built-in sweep on ``store`` into ``out`` and write its report with the paper's rows
     (:func:`dwbench.sweep.run_sweep`'s result, plus ``notes``)."""
-    spec = load_spec()
-    config, notes = reproduce_config(store, quick=quick, methods=methods, spec=spec)
+    recipe = load_recipe()
+    config, notes = reproduce_config(store, quick=quick, methods=methods, recipe=recipe)
     for n in notes:
         echo(f"note: {n}")
     return run_sweep(config, out, executor=executor, address=address, max_parallel=max_parallel,
-                     retry_failed=retry_failed, progress=progress, paper=True, tables=report_tables(spec),
+                     retry_failed=retry_failed, progress=progress, paper=True, tables=report_tables(recipe),
                      notes=notes, echo=echo)

@@ -12,9 +12,11 @@ from typing import Any
 
 from .errors import DwbenchError
 from .options import Option, check_options
+from .schedule import OUTPUTS as SCORE_AT  # the schedule's output modes: where a pose is output and scored
 
 INPUTS = ("full", "sparse", "sync")
-OUTPUTS = ("capture", "every-frame")
+#: run options that were renamed: old name -> new name (the old spelling is refused with a pointer)
+RENAMED = {"output": "score_at"}
 
 
 def schedule_kind(input: str, window: int | None) -> str:
@@ -25,6 +27,13 @@ def schedule_kind(input: str, window: int | None) -> str:
     if window is not None and input != "sparse":
         raise DwbenchError(f"--window applies to --input sparse only, not {input!r}")
     return {"full": "full", "sync": "sync"}.get(input, "interleaved" if window is None else "nonuniform")
+
+
+def check_renamed(fields, where: str = "run") -> None:
+    """Refuse an old spelling of a renamed run option (:data:`RENAMED`) with the new one."""
+    for old in fields:
+        if old in RENAMED:
+            raise DwbenchError(f"{where}: option {old!r} was renamed {RENAMED[old]!r} (same values)")
 
 
 def _field(default: Any, help: str, **kw) -> Any:
@@ -43,7 +52,7 @@ class RunSpec:
         split: the split whose sequences are run.
         eval_stride: score every n-th group, spread over each clip.
         seed: seed of the schedule's random parts (non-uniform placement, jitter, drops).
-        output: output (and score) at ``capture`` frames or at ``every-frame``.
+        score_at: output a pose (and score it) at ``capture`` frames or at ``every-frame``.
         jitter_ms: capture-time jitter sigma (ms).
         drop: probability that a capture is lost.
     """
@@ -55,9 +64,19 @@ class RunSpec:
     split: str = _field("test", "split whose sequences are run")
     eval_stride: int = _field(1, "score every n-th group, spread over each clip", minimum=1)
     seed: int = _field(0, "schedule seed", minimum=0)
-    output: str = _field("capture", "frames output and scored", choices=OUTPUTS)
+    score_at: str = _field("capture", "frames output and scored", choices=SCORE_AT)
     jitter_ms: float = _field(0.0, "capture-time jitter sigma (ms)", minimum=0)
     drop: float = _field(0.0, "probability a capture is lost", minimum=0)
+
+    @classmethod
+    def from_fields(cls, where: str = "run", **fields: Any) -> "RunSpec":
+        """A spec from keyword fields, refusing renamed and unknown ones by name (the dataclass would raise a
+        bare TypeError)."""
+        check_renamed(fields, where)
+        unknown = sorted(set(fields) - set(cls.defaults()))
+        if unknown:
+            raise DwbenchError(f"{where} has no option {unknown[0]!r} (known: {', '.join(cls.defaults())})")
+        return cls(**fields)
 
     def __post_init__(self):
         checked = check_options("run", self.options(), dataclasses.asdict(self))
@@ -89,4 +108,5 @@ class RunSpec:
         from .schedule import make_schedule
 
         return make_schedule(self.kind, n_frames, n_views, interval=self.interval, window=self.window,
-                             seed=self.seed, fps=fps, jitter_ms=self.jitter_ms, drop=self.drop, output=self.output)
+                             seed=self.seed, fps=fps, jitter_ms=self.jitter_ms, drop=self.drop,
+                             output=self.score_at)

@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 
 from . import metrics
+from .console import progress_bar
 from .data.store import open_store
 from .device import device_for
 from .errors import DwbenchError
@@ -72,15 +73,6 @@ def _check_out(out: Path) -> Path:
     return tmp
 
 
-def _progress(enabled: bool):
-    if not enabled:
-        return None
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                    console=Console(stderr=True), transient=True)
-
-
 def run(store_path: str | os.PathLike, method: str | Method, *, out: str | os.PathLike,
         spec: RunSpec | None = None, options: dict[str, Any] | None = None, progress: bool = False,
         device: str = "cpu", **spec_fields: Any) -> dict[str, Any]:
@@ -102,7 +94,7 @@ def run(store_path: str | os.PathLike, method: str | Method, *, out: str | os.Pa
     """
     if spec is not None and spec_fields:
         raise DwbenchError(f"run: give a spec or its fields, not both ({', '.join(sorted(spec_fields))})")
-    spec = spec or RunSpec(**spec_fields)
+    spec = spec or RunSpec.from_fields(**spec_fields)
     out = Path(out)
     options = dict(options or {})
     m = method if isinstance(method, Method) else get_method(method, **options)
@@ -214,37 +206,30 @@ def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, pro
     config = {"method": m.name, "options": {k: str(v) for k, v in options.items()}, **spec.as_dict()}
     trained = _checkpoint_files(options)
     prov = provenance(config=config, seed=spec.seed, inputs=[store.path, *trained])
-    bar = _progress(progress)
     # Built in memory and written by Python: libhdf5 can crash the process when the disk fills mid-write.
-    with h5py.File(tmp / "predictions.h5", "w", driver="core", backing_store=False) as f:
+    with h5py.File(tmp / "predictions.h5", "w", driver="core", backing_store=False) as f, \
+            progress_bar(progress, "seq", transient=True) as bar:
         f.attrs["method"] = m.name
         f.attrs["provenance"] = json.dumps(prov, sort_keys=True, default=str)
-        task = bar.add_task(f"{m.name} {spec.input}", total=len(names)) if bar else None
-        if bar:
-            bar.start()
-        try:
-            for name in names:
-                seq = store.sequence(name)
-                if seq.n_frames not in schedules:
-                    schedules[seq.n_frames] = spec.schedule(seq.n_frames, store.n_views, store.fps)
-                sched = schedules[seq.n_frames]
-                gt = np.asarray(seq.gt3d, dtype=np.float32)[sched.output_frames]
-                scored = scored_mask(sched, spec.eval_stride)
-                pred = _predict_scored(m, seq, spec, sched, gt, scored)
-                _write_sequence(f, seq, sched, pred, gt, scored)
-                # scored frames only (velocities across the gaps between scored groups are per frame of gap), so
-                # every method is scored on the same frames whether or not it predicted the others
-                fm = frame_metrics(pred[scored].astype(np.float64), gt[scored].astype(np.float64),
-                                   sched.output_frames[scored], store.root_joint)
-                for k in METRIC_KEYS:
-                    per_frame[k].append(fm[k])
-                actions.append(np.full(int(scored.sum()), seq.action, dtype=object))
-                per_sequence[name] = float(fm["mpjpe_mm"].mean()) if scored.any() else float("nan")
-                if bar:
-                    bar.advance(task)
-        finally:
-            if bar:
-                bar.stop()
+        task = bar.add_task(f"{m.name} {spec.input}", total=len(names))
+        for name in names:
+            seq = store.sequence(name)
+            if seq.n_frames not in schedules:
+                schedules[seq.n_frames] = spec.schedule(seq.n_frames, store.n_views, store.fps)
+            sched = schedules[seq.n_frames]
+            gt = np.asarray(seq.gt3d, dtype=np.float32)[sched.output_frames]
+            scored = scored_mask(sched, spec.eval_stride)
+            pred = _predict_scored(m, seq, spec, sched, gt, scored)
+            _write_sequence(f, seq, sched, pred, gt, scored)
+            # scored frames only (velocities across the gaps between scored groups are per frame of gap), so
+            # every method is scored on the same frames whether or not it predicted the others
+            fm = frame_metrics(pred[scored].astype(np.float64), gt[scored].astype(np.float64),
+                               sched.output_frames[scored], store.root_joint)
+            for k in METRIC_KEYS:
+                per_frame[k].append(fm[k])
+            actions.append(np.full(int(scored.sum()), seq.action, dtype=object))
+            per_sequence[name] = float(fm["mpjpe_mm"].mean()) if scored.any() else float("nan")
+            bar.advance(task)
         f.flush()
         image = f.id.get_file_image()
     try:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import time
 from collections import OrderedDict
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from . import interrupts
 from .device import device_for, to_device
 from .errors import DwbenchError
 from .outputs import output_lock
@@ -99,8 +99,11 @@ def load_model_file(path: str | os.PathLike, method: str) -> dict:
         blob = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as e:  # torch raises many types for a corrupt file
         raise DwbenchError(f"not a readable dwbench checkpoint ({type(e).__name__})", path) from None
-    if not isinstance(blob, dict) or "state_dict" not in blob or "method" not in blob:
-        raise DwbenchError("not a dwbench checkpoint", path)
+    missing = [k for k in ("method", "config", "state_dict") if not isinstance(blob, dict) or k not in blob]
+    if missing:
+        raise DwbenchError(f"not a dwbench checkpoint (no {missing[0]!r})", path)
+    if not isinstance(blob["config"], dict) or not isinstance(blob["state_dict"], dict):
+        raise DwbenchError("not a dwbench checkpoint (its config or state_dict is not a mapping)", path)
     if blob["method"] != method:
         raise DwbenchError(f"checkpoint is for method {blob['method']!r}, not {method!r}", path)
     return blob
@@ -132,126 +135,140 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
         raise
 
 
+class _Session:
+    """One training session in folder ``out``: the model and optimiser on their device, the state a checkpoint
+    holds (step, log, timing, training seconds, extensions), and the steps that change it."""
+
+    def __init__(self, task: TrainTask, out: Path, cfg: TrainConfig, device: str):
+        self.task, self.out, self.cfg = task, out, cfg
+        self.task_cfg = task.config()
+        self.dev = device_for(device, getattr(task, "devices", ("cpu",)), task.method)
+        torch.manual_seed(cfg.seed)
+        np.random.seed(cfg.seed % (2 ** 32))
+        self.model = task.build_model().to(self.dev)
+        self.optim = torch.optim.Adam([p for p in self.model.parameters() if p.requires_grad], lr=cfg.lr,
+                                      weight_decay=cfg.weight_decay)
+        self.n_items = task.n_items()
+        if self.n_items < cfg.batch_size:
+            raise DwbenchError(f"only {self.n_items} training items for batch size {cfg.batch_size}")
+        self.steps_per_epoch = self.n_items // cfg.batch_size  # drop_last, like the official code
+        self.total = self.steps_per_epoch * cfg.epochs
+        if cfg.max_steps is not None:
+            self.total = min(self.total, cfg.max_steps)
+        self.step, self.log, self.timing, self.elapsed, self.extended = 0, [], [], 0.0, []
+
+    def resume(self) -> None:
+        """Load ``checkpoint.pt`` if there is one: same task config, same training options (or a larger budget,
+        recorded in ``extended``)."""
+        ck_path = self.out / CHECKPOINT
+        if not ck_path.exists():
+            return
+        ck = _load_checkpoint(ck_path)
+        check_compatible(ck["config"], self.task_cfg, ck_path)
+        self.extended = list(ck.get("extended", []))
+        if ck["train_config"] != self.cfg.to_dict():
+            self.extended.append(_extension(ck["train_config"], self.cfg.to_dict(), ck["step"], ck_path))
+        self.model.load_state_dict(ck["state_dict"])
+        self.optim.load_state_dict(ck["optimizer"])
+        self.step, self.log = ck["step"], ck["log"]
+        self.timing, self.elapsed = ck.get("timing", []), ck.get("elapsed_s", 0.0)
+
+    def write_logs(self) -> None:
+        _write_lines(self.out / LOG, self.log)
+        _write_lines(self.out / TIMING, self.timing)
+
+    def save_checkpoint(self) -> None:
+        _atomic_save({"method": self.task.method, "config": self.task_cfg, "train_config": self.cfg.to_dict(),
+                      "state_dict": _cpu_state(self.model), "optimizer": to_device(self.optim.state_dict(), "cpu"),
+                      "step": self.step, "log": self.log, "timing": self.timing, "elapsed_s": self.elapsed,
+                      "extended": self.extended}, self.out / CHECKPOINT)
+        self.write_logs()
+
+    def validate(self) -> dict:
+        """The task's validation metrics, and the training seconds they were reached in."""
+        self.model.eval()
+        with torch.no_grad():
+            metrics = self.task.validate(self.model)
+        self.timing.append({"step": self.step, "elapsed_s": round(self.elapsed, 3)})
+        return metrics
+
+    def train_step(self) -> dict:
+        """One optimiser step on the next batch (the data order is a per-epoch permutation of the seed, so a
+        resumed or extended training sees the batches an uninterrupted one would); returns its log row."""
+        cfg = self.cfg
+        epoch, within = divmod(self.step, self.steps_per_epoch)
+        perm = np.random.default_rng([cfg.seed, epoch]).permutation(self.n_items)
+        idx = perm[within * cfg.batch_size:(within + 1) * cfg.batch_size]
+        for group in self.optim.param_groups:
+            group["lr"] = lr_at(cfg, epoch)
+        torch.manual_seed(cfg.seed * 1_000_003 + self.step)
+        self.model.train()
+        loss = self.task.loss(self.model, to_device(self.task.batch(idx), self.dev))
+        if not torch.isfinite(loss):
+            raise DwbenchError(f"training diverged at step {self.step} (loss {loss.item()})")
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+        self.optim.step()
+        self.step += 1
+        return {"step": self.step, "epoch": epoch, "loss": float(loss.item()), "lr": lr_at(cfg, epoch)}
+
+    def final_record(self, inputs: list, seconds_this_session: float) -> dict:
+        cfg = self.cfg.to_dict()
+        return {"method": self.task.method, "config": self.task_cfg, "train_config": cfg,
+                "state_dict": _cpu_state(self.model), "log": self.log,
+                "provenance": provenance(config={"task": self.task_cfg, "train": cfg}, seed=self.cfg.seed,
+                                         inputs=inputs),
+                "train_seconds_this_session": seconds_this_session, "train_seconds": self.elapsed,
+                "timing": self.timing, "extended": self.extended}
+
+
 def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs: list, device: str) -> dict:
-    """:func:`train` inside the output's lock."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    """:func:`train` inside the output's lock: resume, step (validating and checkpointing on schedule) until the
+    budget is spent or SIGINT/SIGTERM arrives (then checkpoint and stop with one line), write ``model.pt``."""
+    from rich.progress import TextColumn
+
+    from .console import progress_bar
 
     if not os.access(out, os.W_OK):
         raise DwbenchError("training folder is not writable", out)
-
-    task_cfg = task.config()
-    dev = device_for(device, getattr(task, "devices", ("cpu",)), task.method)
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed % (2 ** 32))
-    model = task.build_model().to(dev)
-    optim = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
-                             weight_decay=cfg.weight_decay)
-    n_items = task.n_items()
-    if n_items < cfg.batch_size:
-        raise DwbenchError(f"only {n_items} training items for batch size {cfg.batch_size}")
-    steps_per_epoch = n_items // cfg.batch_size  # drop_last, like the official code
-    total = steps_per_epoch * cfg.epochs
-    if cfg.max_steps is not None:
-        total = min(total, cfg.max_steps)
-
-    step, log, timing, elapsed, extended = 0, [], [], 0.0, []
-    ck_path = out / CHECKPOINT
-    if ck_path.exists():
-        ck = _load_checkpoint(ck_path)
-        check_compatible(ck["config"], task_cfg, ck_path)
-        extended = list(ck.get("extended", []))
-        if ck["train_config"] != cfg.to_dict():
-            extended.append(_extension(ck["train_config"], cfg.to_dict(), ck["step"], ck_path))
-        model.load_state_dict(ck["state_dict"])
-        optim.load_state_dict(ck["optimizer"])
-        step, log = ck["step"], ck["log"]
-        timing, elapsed = ck.get("timing", []), ck.get("elapsed_s", 0.0)
-
-    def write_logs():
-        _write_lines(out / LOG, log)
-        _write_lines(out / TIMING, timing)
-
-    def save_checkpoint():
-        _atomic_save({"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(),
-                      "state_dict": _cpu_state(model), "optimizer": to_device(optim.state_dict(), "cpu"),
-                      "step": step, "log": log, "timing": timing, "elapsed_s": elapsed, "extended": extended},
-                     ck_path)
-        write_logs()
-
-    def validate() -> dict:
-        """The task's validation metrics, and the training seconds they were reached in."""
-        model.eval()
-        with torch.no_grad():
-            metrics = task.validate(model)
-        timing.append({"step": step, "elapsed_s": round(elapsed, 3)})
-        return metrics
-
+    s = _Session(task, out, cfg, device)
+    s.resume()
     prev_det = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
-    interrupted = False
-
-    def on_sigint(signum, frame):
-        nonlocal interrupted
-        interrupted = True
-
-    old_handler = signal.signal(signal.SIGINT, on_sigint) if _main_thread() else None
-    progress = Progress(TextColumn("[bold]train[/] {task.description}"), BarColumn(),
-                        TextColumn("{task.completed}/{task.total} steps"), TextColumn("loss {task.fields[loss]}"),
-                        TimeRemainingColumn(), disable=quiet, transient=False)
     t_start = time.time()
+    bar_columns = (TextColumn("loss {task.fields[loss]}"),)
     try:
-        with progress:
-            bar = progress.add_task(task.method, total=total, completed=step, loss="-")
-            if cfg.val_every and step == 0 and not log:
-                log.append({"step": 0, **validate()})
+        with interrupts.deferred(), progress_bar(not quiet, "steps", extra=bar_columns) as progress:
+            bar = progress.add_task(f"train {task.method}", total=s.total, completed=s.step, loss="-")
+            if cfg.val_every and s.step == 0 and not s.log:
+                s.log.append({"step": 0, **s.validate()})
             t_last = time.time()
-            while step < total:
-                epoch, within = divmod(step, steps_per_epoch)
-                perm = np.random.default_rng([cfg.seed, epoch]).permutation(n_items)
-                idx = perm[within * cfg.batch_size:(within + 1) * cfg.batch_size]
-                for group in optim.param_groups:
-                    group["lr"] = lr_at(cfg, epoch)
-                torch.manual_seed(cfg.seed * 1_000_003 + step)
-                model.train()
-                loss = task.loss(model, to_device(task.batch(idx), dev))
-                if not torch.isfinite(loss):
-                    raise DwbenchError(f"training diverged at step {step} (loss {loss.item()})")
-                optim.zero_grad(set_to_none=True)
-                loss.backward()
-                if cfg.grad_clip:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-                optim.step()
-                step += 1
-                row = {"step": step, "epoch": epoch, "loss": float(loss.item()), "lr": lr_at(cfg, epoch)}
-                end_of_epoch = step % steps_per_epoch == 0 or step == total
+            while s.step < s.total:
+                row = s.train_step()
+                end_of_epoch = s.step % s.steps_per_epoch == 0 or s.step == s.total
                 now = time.time()
-                elapsed, t_last = elapsed + now - t_last, now  # validation time is not training time
-                if end_of_epoch or (cfg.val_every and step % cfg.val_every == 0):
-                    row.update(validate())
+                s.elapsed, t_last = s.elapsed + now - t_last, now  # validation time is not training time
+                if end_of_epoch or (cfg.val_every and s.step % cfg.val_every == 0):
+                    row.update(s.validate())
                     t_last = time.time()
-                log.append(row)
+                s.log.append(row)
                 progress.update(bar, advance=1, loss=f"{row['loss']:.4g}")
-                if step % cfg.checkpoint_every == 0 or end_of_epoch or step == total or interrupted:
-                    save_checkpoint()
-                if interrupted:
-                    raise DwbenchError(f"interrupted at step {step}/{total}; checkpoint saved in {out} — "
+                stopping = interrupts.pending()
+                if s.step % cfg.checkpoint_every == 0 or end_of_epoch or s.step == s.total or stopping:
+                    s.save_checkpoint()
+                if stopping:
+                    raise DwbenchError(f"interrupted at step {s.step}/{s.total}; checkpoint saved in {out} — "
                                        f"rerun the same command to resume")
     finally:
         torch.use_deterministic_algorithms(prev_det)
-        if old_handler is not None:
-            signal.signal(signal.SIGINT, old_handler)
-
-    record = {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(),
-              "state_dict": _cpu_state(model), "log": log,
-              "provenance": provenance(config={"task": task_cfg, "train": cfg.to_dict()}, seed=cfg.seed,
-                                       inputs=inputs),
-              "train_seconds_this_session": time.time() - t_start, "train_seconds": elapsed, "timing": timing,
-              "extended": extended}
+    record = s.final_record(inputs, time.time() - t_start)
     _atomic_save(record, out / FINAL)
-    write_logs()
+    s.write_logs()
     (out / "train_summary.json").write_text(json.dumps(
-        {"method": task.method, "config": task_cfg, "train_config": cfg.to_dict(), "steps": step,
-         "final": log[-1] if log else None, "provenance": record["provenance"]}, indent=2, default=str))
+        {"method": task.method, "config": s.task_cfg, "train_config": cfg.to_dict(), "steps": s.step,
+         "final": s.log[-1] if s.log else None, "provenance": record["provenance"]}, indent=2, default=str))
     return record
 
 
@@ -298,11 +315,6 @@ def _extension(saved: dict, wanted: dict, step: int, path: Path) -> dict:
 def _cpu_state(model: torch.nn.Module) -> dict:
     """The model's weights as CPU tensors (files load anywhere)."""
     return OrderedDict((k, v.detach().cpu()) for k, v in model.state_dict().items())
-
-
-def _main_thread() -> bool:
-    import threading
-    return threading.current_thread() is threading.main_thread()
 
 
 def validation_curve(log: list[dict], key: str = "val_mpjpe_mm") -> list[tuple[int, float]]:

@@ -54,7 +54,7 @@ def test_corpus_covers_every_command(tmp_path, ctx):
         commands.add(c.argv[0])
         if c.cleanup:
             c.cleanup()
-    assert commands == {"inspect", "schedule", "prepare", "run", "train", "report"}
+    assert commands == {"inspect", "schedule", "prepare", "run", "train", "report", "sweep"}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

@@ -37,3 +37,20 @@ def test_run_quiet_draws_no_progress_bar(tmp_path):
                                  "--out", str(tmp_path / "r"), "--quiet"])
     assert r.exit_code == 0, r.output
     assert r.output.count("\n") == 1 and "MPJPE" in r.output     # the one summary line, nothing else
+
+
+def test_every_command_that_draws_a_bar_takes_quiet():
+    """prepare, run, train, sweep, reproduce, demo, report (--plots) and bench draw progress bars on stderr."""
+    import click
+
+    from dwbench.cli import cli
+
+    def params(cmd):
+        return {p.name for p in cmd.params}
+
+    group = cli.commands["prepare"]
+    assert isinstance(group, click.Group)
+    for name, cmd in group.commands.items():
+        assert "quiet" in params(cmd), f"prepare {name}"
+    for name in ("run", "train", "sweep", "reproduce", "demo", "report", "bench"):
+        assert "quiet" in params(cli.commands[name]), name

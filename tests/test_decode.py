@@ -95,3 +95,24 @@ def test_loss_matches_formula():
     assert joint_2d_smooth_loss(torch.tensor(pred), torch.tensor(pred), torch.tensor(weight)).item() == 0.0
     with pytest.raises(DwbenchError):
         joint_2d_smooth_loss(torch.tensor(pred), torch.tensor(target), torch.tensor(weight[:, :4]))
+
+
+def test_l1_loss_is_the_mean_masked_distance_and_does_not_saturate():
+    from dwbench.methods.densewarper.decode import LOSSES, joint_2d_l1_loss, loss_fn
+
+    pred = torch.tensor([[[0.0, 0.0], [10.0, 0.0], [0.0, 40.0]]])
+    target = torch.zeros(1, 3, 2)
+    weight = torch.tensor([[1.0, 1.0, 0.2]])
+    assert joint_2d_l1_loss(pred, target, weight).item() == pytest.approx(10.0 / 3)  # the third joint counts 0
+    # a far error (30 px) keeps the gradient of a near one (5 px) under l1; under the official robust loss it
+    # keeps under 1 % of it
+    def grad(name, d):
+        x = torch.tensor([[[d, 0.0]]], requires_grad=True)
+        g, = torch.autograd.grad(loss_fn(name, 64)(x, torch.zeros(1, 1, 2), torch.ones(1, 1)), x)
+        return g[0, 0, 0].item()
+
+    assert grad("l1", 30.0) == grad("l1", 5.0) == 1.0
+    assert grad("robust", 30.0) < 0.01 * grad("robust", 5.0)
+    assert LOSSES == ("robust", "l1")
+    with pytest.raises(DwbenchError):
+        loss_fn("l2", 64)

@@ -99,3 +99,24 @@ def test_joint_names_join_with_mmpose_by_name():
     assert len(joined) == sk.n_joints and (joined.mpjpe_mm == joined.mmpose_id).all()
     with pytest.raises(DwbenchError, match="no 'openpose' names"):
         sk.names_in("openpose")
+
+
+def test_renamed_run_option_is_refused_with_a_pointer(tmp_path):
+    """`--output` (capture | every-frame) became `--score-at`: the old spelling names the new one, in the CLI,
+    the Python API and a sweep cell, and nothing is written."""
+    from dwbench.run_spec import RunSpec
+    from dwbench.runner import run
+    from dwbench.sweep.plan import _split_cell
+
+    for argv in (["run", "--store", "x.h5", "--method", "triangulate", "--output", "capture", "--out",
+                  str(tmp_path / "o")], ["schedule", "interleaved", "--output", "every-frame"]):
+        r = CliRunner().invoke(cli, argv)
+        assert r.exit_code == 2 and "--output was renamed --score-at" in r.output, r.output
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(DwbenchError, match="'output' was renamed 'score_at'"):
+        run("x.h5", "triangulate", out=tmp_path / "o", output="capture")
+    with pytest.raises(DwbenchError, match="'output' was renamed 'score_at'"):
+        _split_cell({"method": "triangulate", "output": "capture"})
+    with pytest.raises(DwbenchError, match="has no option 'intervl'"):
+        RunSpec.from_fields(intervl=6)
+    assert RunSpec.from_fields(score_at="every-frame").score_at == "every-frame"

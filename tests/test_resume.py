@@ -181,11 +181,13 @@ def test_train_sigkill_then_rerun_equals_uninterrupted(train_store, reference_mo
     _same_training(out, reference_model)
 
 
-def test_train_sigint_stops_cleanly_and_resumes(train_store, reference_model, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_train_sigint_or_sigterm_stops_cleanly_and_resumes(sig, train_store, reference_model, tmp_path):
+    """Ctrl-C and a job runner's SIGTERM alike: a checkpoint of the last step, one line, exactly resumable."""
     out = tmp_path / "model"
     proc = _start(["train", *TRAIN, "--store", str(train_store), "--out", str(out)])
     _wait_for(lambda: (out / "checkpoint.pt").exists(), proc, "the first checkpoint")
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "Traceback" not in err
     lines = err.strip().splitlines()

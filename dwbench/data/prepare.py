@@ -16,6 +16,7 @@ from typing import Iterable
 
 import numpy as np
 
+from ..console import progress_bar
 from ..errors import DwbenchError
 from ..geometry.camera import project
 from ..provenance import config_hash, provenance
@@ -36,33 +37,33 @@ def gt_keypoints(seq: SequenceData) -> np.ndarray:
     return np.stack([project(cam, seq.gt3d) for cam in seq.cameras]).astype(np.float32)
 
 
-def parse_source(spec: str) -> tuple[str, str, dict]:
-    """Split a source spec into (store name, kind, options).
+def parse_source(source: str) -> tuple[str, str, dict]:
+    """Split a 2D-source string into (store name, kind, options).
 
     ``"gt"`` -> ``("gt", "gt", {})``; ``"synthetic:sb-like,seed=3"`` -> ``("synthetic:sb-like,seed=3",
     "synthetic", {"profile": "sb-like", "seed": 3})``; ``"heatmaps:PATH"`` -> ``("heatmaps:<file stem>",
     "heatmaps", {"path": PATH})``; anything else is a source a converter read (``"cpn"``).
     """
-    spec = spec.strip().replace(" ", "")
-    if not spec:
+    source = source.strip().replace(" ", "")
+    if not source:
         raise DwbenchError("empty 2D source name")
-    if spec == "gt":
-        return spec, "gt", {}
-    if spec.startswith("synthetic:"):
-        profile, *opts = spec[len("synthetic:"):].split(",")
+    if source == "gt":
+        return source, "gt", {}
+    if source.startswith("synthetic:"):
+        profile, *opts = source[len("synthetic:"):].split(",")
         options: dict = {"profile": profile}
         for o in opts:
             key, _, value = o.partition("=")
             if key != "seed" or not value.lstrip("-").isdigit():
-                raise DwbenchError(f"source {spec!r}: the only option is seed=N, got {o!r}")
+                raise DwbenchError(f"source {source!r}: the only option is seed=N, got {o!r}")
             options["seed"] = int(value)
         if not profile:
-            raise DwbenchError(f"source {spec!r}: name a profile, e.g. synthetic:sb-like")
-        return spec, "synthetic", options
-    if spec.startswith("heatmaps:"):
-        path = Path(spec[len("heatmaps:"):])
+            raise DwbenchError(f"source {source!r}: name a profile, e.g. synthetic:sb-like")
+        return source, "synthetic", options
+    if source.startswith("heatmaps:"):
+        path = Path(source[len("heatmaps:"):])
         return f"heatmaps:{path.stem}", "heatmaps", {"path": path}
-    return spec, "given", {}
+    return source, "given", {}
 
 
 @functools.lru_cache(maxsize=2)
@@ -99,16 +100,16 @@ def heatmap_source(seq: SequenceData, path: Path) -> Source2D:
                     attrs={"kind": "heatmaps", "file": Path(path).name})
 
 
-def make_source(seq: SequenceData, spec: str, gt2d: np.ndarray, seed: int) -> Source2D:
-    """The 2D source ``spec`` of ``seq`` (see :func:`parse_source`); ``gt2d`` (V, T, J, 2) px."""
-    name, kind, opts = parse_source(spec)
+def make_source(seq: SequenceData, source: str, gt2d: np.ndarray, seed: int) -> Source2D:
+    """The 2D source ``source`` of ``seq`` (see :func:`parse_source`); ``gt2d`` (V, T, J, 2) px."""
+    name, kind, opts = parse_source(source)
     if kind == "gt":
         return Source2D(keypoints=gt2d, confidence=np.ones(gt2d.shape[:-1], np.float32), attrs={"kind": "gt"})
     if kind == "synthetic":
         try:
             from .synthetic import synthesize
         except ImportError:
-            raise DwbenchError(f"source {spec!r}: synthetic 2D sources are not available in this build "
+            raise DwbenchError(f"source {source!r}: synthetic 2D sources are not available in this build "
                                f"(dwbench.data.synthetic is missing)") from None
         src = synthesize(gt2d, seq.cameras, opts["profile"], seed=opts.get("seed", seed), key=seq.name,
                          fps=seq.fps, gt3d=seq.gt3d)
@@ -118,7 +119,7 @@ def make_source(seq: SequenceData, spec: str, gt2d: np.ndarray, seed: int) -> So
     if kind == "heatmaps":
         return heatmap_source(seq, opts["path"])
     if name not in seq.sources:
-        raise DwbenchError(f"{seq.name}: unknown 2D source {spec!r}: use gt, synthetic:PROFILE[,seed=N] or one "
+        raise DwbenchError(f"{seq.name}: unknown 2D source {source!r}: use gt, synthetic:PROFILE[,seed=N] or one "
                            f"the dataset provides ({', '.join(sorted(seq.sources)) or 'none'})")
     return seq.sources[name]
 
@@ -144,8 +145,8 @@ def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, 
 
 
 def _progress(quiet: bool):
-    from rich.progress import (BarColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn,
-                               TimeRemainingColumn)
+    """The prepare bar: sequences done, and the frame-views written per second."""
+    from rich.progress import ProgressColumn
     from rich.text import Text
 
     class FrameViewRate(ProgressColumn):
@@ -154,9 +155,7 @@ def _progress(quiet: bool):
             el = task.elapsed or 0.0
             return Text(f"{fv / el:,.0f} frame-views/s" if el > 0 else "")
 
-    return Progress(TextColumn("[bold]{task.description}[/]"), BarColumn(bar_width=20),
-                    TextColumn("{task.completed}/{task.total} seq"), FrameViewRate(), TimeElapsedColumn(),
-                    TextColumn("ETA"), TimeRemainingColumn(), disable=quiet, transient=False)
+    return progress_bar(not quiet, "seq", extra=(FrameViewRate(),))
 
 
 def n_jobs(jobs: int | None) -> int:
@@ -321,7 +320,7 @@ class _Workers:
         return False
 
 
-def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: int, crop_size: int,
+def _with_sources(seq: SequenceData, sources: list[str], *, heatmaps: str, size: int, crop_size: int,
                   sigma: float, truncate: float | None, seed: int,
                   crop_from: str = "gt") -> tuple[SequenceData, dict[str, SourceHeatmaps]]:
     gt2d = gt_keypoints(seq)
@@ -329,9 +328,9 @@ def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: 
     out = SequenceData(subject=seq.subject, action=seq.action, subaction=seq.subaction, gt3d=seq.gt3d,
                        cameras=seq.cameras, fps=seq.fps, split=seq.split)
     hms: dict[str, SourceHeatmaps] = {}
-    for spec in specs_:
-        name = parse_source(spec)[0]
-        src = make_source(seq, spec, gt2d, seed)
+    for source in sources:
+        name = parse_source(source)[0]
+        src = make_source(seq, source, gt2d, seed)
         # with crop_from=source a detector's box comes from its own main modes (its answer needs the crop)
         own = affine if crop_from == "gt" else heatmap_affines(*crop_boxes(src.keypoints), size)
         params = None
@@ -348,21 +347,21 @@ def _with_sources(seq: SequenceData, specs_: list[str], *, heatmaps: str, size: 
 
 
 # -- the prepare commands ---------------------------------------------------------------------
-# Each takes its dataset's own options and passes ``**store`` (sources, heatmaps, heatmap_size, crop_size, sigma,
+# Each takes its dataset's own options and passes ``**build_opts`` (sources, heatmaps, heatmap_size, crop_size, sigma,
 # truncate, seed, jobs, quiet) to :func:`build_store`.
 
-def prepare_sample(out: str | os.PathLike, *, max_frames: int | None = None, **store) -> Path:
+def prepare_sample(out: str | os.PathLike, *, max_frames: int | None = None, **build_opts) -> Path:
     """``dwbench prepare sample``: the embedded S1/S9 sample (:mod:`dwbench.data.sample`) -> a store."""
     from .sample import sample_path, sample_sequences
 
     seqs = list(sample_sequences(max_frames=max_frames))
     config = {"command": "prepare sample", "max_frames": max_frames}
     return build_store(seqs, out, dataset="sample", config=config, inputs=[sample_path()], total=len(seqs),
-                       **{"sources": ["gt"], **store})
+                       **{"sources": ["gt"], **build_opts})
 
 
 def prepare_motion(motion_dir: str | os.PathLike, out: str | os.PathLike, *, subjects: list[str] | None = None,
-                   rig: str = "h36m", max_frames: int | None = None, skip_outside: bool = False, **store) -> Path:
+                   rig: str = "h36m", max_frames: int | None = None, skip_outside: bool = False, **build_opts) -> Path:
     """``dwbench prepare motion``: Human3.6M motion files (``S<k>.npz``) seen by a camera rig -> a store."""
     from .motion import motion_files, motion_sequences
 
@@ -375,4 +374,4 @@ def prepare_motion(motion_dir: str | os.PathLike, out: str | os.PathLike, *, sub
               "max_frames": max_frames, "skip_outside": skip_outside}
     seqs = motion_sequences(motion_dir, subjects, rig=rig, max_frames=max_frames, skip_outside=skip_outside)
     return build_store(seqs, out, dataset="motion", config=config, inputs=files, total=total,
-                       **{"sources": ["gt"], **store})
+                       **{"sources": ["gt"], **build_opts})

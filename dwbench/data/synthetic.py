@@ -49,10 +49,10 @@ VERSION_SEP = "@"  # "sb-like@1": a published profile version; a bare name is th
 # -- profiles ----------------------------------------------------------------------------------
 
 def _profiles() -> dict:
-    spec = load_yaml("noise_profiles.yaml")
-    if not isinstance(spec, dict) or "profiles" not in spec:
+    doc = load_yaml("noise_profiles.yaml")
+    if not isinstance(doc, dict) or "profiles" not in doc:
         raise DwbenchError("noise_profiles.yaml has no 'profiles' section")
-    return spec["profiles"]
+    return doc["profiles"]
 
 
 def _split_version(short: str) -> tuple[str, int | None]:

@@ -65,21 +65,21 @@ CPU_WIDTHS = WeightNetWidths(conv=16, heatmap_feature=32, dist=32, mlp=(64, 32))
 WIDTH_PRESETS = {"official": OFFICIAL_WIDTHS, "cpu": CPU_WIDTHS}
 
 
-def parse_widths(spec: "str | dict | WeightNetWidths") -> WeightNetWidths:
+def parse_widths(widths: "str | dict | WeightNetWidths") -> WeightNetWidths:
     """Widths from a preset name (``official``, ``cpu``), a dict, or ``"conv,heatmap_feature,dist,mlp1,mlp2..."``."""
-    if isinstance(spec, WeightNetWidths):
-        return spec
-    if isinstance(spec, dict):
-        return WeightNetWidths.from_dict(spec)
-    if spec in WIDTH_PRESETS:
-        return WIDTH_PRESETS[spec]
+    if isinstance(widths, WeightNetWidths):
+        return widths
+    if isinstance(widths, dict):
+        return WeightNetWidths.from_dict(widths)
+    if widths in WIDTH_PRESETS:
+        return WIDTH_PRESETS[widths]
     try:
-        parts = [int(p) for p in str(spec).split(",")]
+        parts = [int(p) for p in str(widths).split(",")]
     except ValueError:
         parts = []
     if len(parts) < 4 or min(parts) < 1:
         raise DwbenchError(f"--width must be 'official', 'cpu' or 'conv,heatmap_feature,dist,mlp1[,mlp2...]' "
-                           f"(positive integers), got {spec!r}")
+                           f"(positive integers), got {widths!r}")
     return WeightNetWidths(conv=parts[0], heatmap_feature=parts[1], dist=parts[2], mlp=tuple(parts[3:]))
 
 

@@ -42,10 +42,10 @@ class Method:
     @classmethod
     def option_spec(cls) -> dict[str, Option]:
         """Every option a run of this method accepts (``checkpoint`` added for learned methods)."""
-        spec = dict(cls.OPTIONS)
+        declared = dict(cls.OPTIONS)
         if cls.learned:
-            spec.setdefault("checkpoint", Option(None, "trained model (`dwbench train --out` folder or model.pt)"))
-        return spec
+            declared.setdefault("checkpoint", Option(None, "trained model (`dwbench train --out` folder or model.pt)"))
+        return declared
 
     @classmethod
     def check_options(cls, options: dict[str, Any]) -> dict[str, Any]:

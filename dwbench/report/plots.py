@@ -319,27 +319,50 @@ def plot_skeleton(run_dir: str | os.PathLike, store_path: str | os.PathLike, seq
     return _save(fig, out)
 
 
-def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe") -> list[Path]:
+def _figure_name(run: Run) -> str:
+    """A file-name slug of what a run is: label, input, interval or window, 2D source, e.g.
+    ``densewarper-fusion-only_sparse_k1_sb-like`` (a sweep's run folders are all called ``run``, so their folder
+    names say nothing)."""
+    import re
+
+    m = run.metrics
+    parts = [run.label, m.get("input")]
+    if m.get("input") != "full":
+        parts.append(f"w{m['window']}" if m.get("window") is not None else f"k{m.get('interval')}")
+    parts.append(str(m.get("source") or "").split(":", 1)[-1].split("@", 1)[0])
+    slugs = [re.sub(r"[^a-z0-9]+", "-", str(p).lower()).strip("-") for p in parts if p not in (None, "")]
+    return "_".join(s for s in slugs if s)
+
+
+def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, progress: bool = False) -> list[Path]:
     """Every figure the runs support into ``out_dir``; returns the files written (PNG and PDF each).
 
     Per-action bars always; error vs interval when the runs hold two or more intervals; error vs window when a
     run has a non-uniform window; a training curve per run with a training log; error over time of the first
-    sequence of each run with ``predictions.h5``.
+    sequence of each run with ``predictions.h5``. ``progress``: a bar over the figures (seconds each).
     """
+    from ..console import progress_bar
+
     runs = load_runs(run_dirs)
     out_dir = Path(out_dir)
     mkey = METRICS[metric][0]
-    files = plot_per_action(runs, out_dir / f"per_action_{metric.replace('-', '_')}", metric)
-    intervals = {r.get("interval") for r in runs if r.get("window") is None and r.value(mkey) is not None}
-    if len(intervals - {None}) >= 2:
-        files += plot_vs_interval(runs, out_dir / "vs_interval", metric)
-    if any(r.get("window") is not None for r in runs):
-        files += plot_vs_window(runs, out_dir / "vs_window", metric)
-    for r in runs:
-        safe = r.name.replace(os.sep, "_")
-        log = train_log_path(r)
-        if log is not None:
-            files += plot_training_curve(log, out_dir / f"train_{safe}", title=f"training: {r.label}")
-        if (r.path / "predictions.h5").is_file():
-            files += plot_error_over_time(r.path, out_dir / f"error_over_time_{safe}")
+    with progress_bar(progress, "runs", transient=True) as bar:
+        task = bar.add_task("figures", total=len(runs) + 1)
+        files = plot_per_action(runs, out_dir / f"per_action_{metric.replace('-', '_')}", metric)
+        intervals = {r.get("interval") for r in runs if r.get("window") is None and r.value(mkey) is not None}
+        if len(intervals - {None}) >= 2:
+            files += plot_vs_interval(runs, out_dir / "vs_interval", metric)
+        if any(r.get("window") is not None for r in runs):
+            files += plot_vs_window(runs, out_dir / "vs_window", metric)
+        bar.advance(task)
+        names = [_figure_name(r) for r in runs]
+        for r, safe in zip(runs, names):
+            if names.count(safe) > 1:  # two runs that the slug does not tell apart: add their folder
+                safe += "_" + (r.path.parent.name if r.path.name == "run" else r.name).replace(os.sep, "_")
+            log = train_log_path(r)
+            if log is not None:
+                files += plot_training_curve(log, out_dir / f"train_{safe}", title=f"training: {r.label}")
+            if (r.path / "predictions.h5").is_file():
+                files += plot_error_over_time(r.path, out_dir / f"error_over_time_{safe}")
+            bar.advance(task)
     return files

@@ -36,7 +36,7 @@ from typing import Callable, Iterable
 from ..errors import DwbenchError
 from ..train_config import TRAIN_FIELDS
 from .executors import EXECUTORS, LocalExecutor, RayExecutor, import_ray, make_executor
-from .jobs import execute, is_done, is_failed, metrics_path
+from .jobs import execute, is_done, is_failed, metrics_path, stop_children
 from .loop import execute_plan
 from .plan import (CONFIG_KEYS, FAILED, LOG, MAX_CELLS, RUN_DEFAULTS, RUN_OPTIONS, Job, Plan, check_config,
                    expand_grid, load_config, plan_sweep, store_identity)
@@ -72,10 +72,13 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
             :func:`default_tables`); tables_of: see :func:`plan_sweep`; notes: extra lines for the report.
 
     Returns:
-        ``{"out", "index", "report", "counts": {status: n}, "failed": [log paths]}``.
+        ``{"out", "index", "report", "counts": {status: n}, "failed": [log paths], "notes", "plan"}`` (``plan``:
+        the :class:`Plan` that ran, whose cells are the job folders).
     """
+    path = None
     if not isinstance(config, dict):
-        config = load_config(config)
+        path = Path(config)
+        config = load_config(path)
     out = out or config.get("out")
     if not out:
         raise DwbenchError("no sweep folder: pass --out or set `out:` in the configuration")
@@ -84,13 +87,21 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
         raise DwbenchError("the sweep folder's parent does not exist", out.parent)
     capacity = default_parallel(max_parallel)
     train_cpus = int(config.get("train_cpus") or capacity)
-    plan = plan_sweep(config, out, train_cpus=min(train_cpus, capacity), tables_of=tables_of)
+    try:
+        plan = plan_sweep(config, out, train_cpus=min(train_cpus, capacity), tables_of=tables_of)
+    except DwbenchError as e:  # a cell's bad option: name the file it came from
+        if path is None or e.path is not None:
+            raise
+        raise DwbenchError(e.message, path) from None
     plan.out.mkdir(exist_ok=True)
     for n in plan.notes:
         echo(f"note: {n}")
     ex = make_executor(executor, capacity, address)
     try:
         state = execute_plan(plan, ex, retry_failed=retry_failed, progress=progress, echo=echo)
+    except BaseException:  # Ctrl-C, SIGTERM or a bug: stop the job processes (trainings checkpoint) and go
+        stop_children()
+        raise
     finally:
         ex.close()
     index = write_index(plan, state, executor)
@@ -103,4 +114,4 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
     failed = [str(j.log) for j in [*plan.trains.values(), *plan.cells]
               if state.get(j.hash, {}).get("status") == "failed"]
     return {"out": str(plan.out), "index": str(index), "report": [str(p) for p in report], "counts": counts,
-            "failed": failed, "notes": plan.notes}
+            "failed": failed, "notes": plan.notes, "plan": plan}

@@ -21,7 +21,7 @@ class LocalExecutor:
         self._pool = ThreadPoolExecutor(max_workers=capacity)
 
     def submit(self, job: Job):
-        return self._pool.submit(execute, job.spec, job.cpus)
+        return self._pool.submit(execute, job.work, job.cpus)
 
     def wait(self, handles: list, timeout: float) -> list:
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -64,7 +64,7 @@ class RayExecutor:
         self._task = ray.remote(execute)
 
     def submit(self, job: Job):
-        return self._task.options(num_cpus=job.cpus, max_retries=0).remote(job.spec, job.cpus)
+        return self._task.options(num_cpus=job.cpus, max_retries=0).remote(job.work, job.cpus)
 
     def wait(self, handles: list, timeout: float) -> list:
         if not handles:

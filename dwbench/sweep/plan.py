@@ -12,7 +12,7 @@ from .. import __version__
 from ..errors import DwbenchError
 from ..options import check_options
 from ..provenance import code_hash, config_hash, git_hash  # noqa: F401  (git_hash: tests patch it here)
-from ..run_spec import RunSpec
+from ..run_spec import RunSpec, check_renamed
 from ..train_config import TRAIN_FIELDS
 
 
@@ -32,7 +32,7 @@ LOG = "log.txt"
 class Job:
     """One unit of work: a training (``kind="train"``) or a run (``kind="run"``) in folder ``dir``.
 
-    ``config`` is what was hashed; ``spec`` is what the worker needs (``config`` plus paths); ``needs`` the hash
+    ``config`` is what was hashed; ``work`` is what the worker needs (``config`` plus paths); ``needs`` the hash
     of the training a run waits for; ``cpus`` the CPUs (threads) it is given; ``tables`` the report tables it
     belongs to.
     """
@@ -41,7 +41,7 @@ class Job:
     hash: str
     dir: Path
     config: dict
-    spec: dict
+    work: dict
     cpus: int = 1
     needs: str | None = None
     tables: list[str] = field(default_factory=list)
@@ -155,6 +155,7 @@ def _train_section(train: dict, method: str) -> dict:
 def _split_cell(values: dict) -> tuple[dict, dict, dict]:
     """Grid values -> (run options, method options, training options)."""
     run, opts, train = {}, {}, {}
+    check_renamed(values, "a sweep cell's run")
     for k, v in values.items():
         if k.startswith("train."):
             train[k[len("train."):]] = v
@@ -179,6 +180,24 @@ def _fits(cls, run: dict, opts: dict) -> str | None:
     return None
 
 
+def _training_job(cls, method: str, run: dict, opts: dict, train: dict, sid: dict, store: Path, out: Path,
+                  stamp: dict, train_cpus: int) -> Job:
+    """The training a learned cell needs: its schedule (source, input, interval, window) and the training options
+    that apply to it (``train``: shared, per-method and the cell's ``train.`` keys), checked before anything
+    starts; hashed by that configuration alone, so cells that need the same model share it."""
+    task = {"source": run["source"], "input": run["input"], "interval": run["interval"],
+            **{k: v for k, v in train.items() if k not in TRAIN_FIELDS}}
+    if run["window"] is not None:  # a non-uniform cell needs a model of its own window
+        task.update(window=run["window"], seed=run["seed"])
+    cls.check_train_options(task)
+    config = {"method": method, "store": sid, "train": {k: train[k] for k in sorted(train) if k in TRAIN_FIELDS},
+              "options": task}
+    h = config_hash({**config, **stamp})
+    d = out / "train" / f"{method}-{h}"
+    return Job("train", h, d, config, {**config, "kind": "train", "store_path": str(store), "dir": str(d)},
+               cpus=train_cpus)
+
+
 def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
                tables_of: Callable[[dict], list[str]] | None = None) -> Plan:
     """Expand a sweep configuration (module doc) into cells and trainings under ``out``.
@@ -192,6 +211,8 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
 
     Returns:
         the :class:`Plan`; cells with the same hash (from overlapping grids) appear once, their tables united.
+        Every cell's run, method and training options are checked here, so that a typo stops the sweep before
+        anything starts.
     """
     from ..methods import METHODS, available
 
@@ -206,61 +227,44 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
     cells: dict[str, Job] = {}
     trains: dict[str, Job] = {}
     notes: list[str] = []
-    for store in _stores(config):
-        sid = store_identity(store)
-        for grid in grids:
-            grid = dict(grid)
-            tables = grid.pop("table", [])
-            tables = tables if isinstance(tables, list) else [tables]
-            for values in expand_grid(grid):
-                run, opts, cell_train = _split_cell({**fixed_run, **values})
-                method = run.pop("method", None)
-                if method is None:
-                    raise DwbenchError("every grid needs a `method:` list")
-                run = check_options("a sweep cell's run", RUN_OPTIONS,
-                                    {k: v for k, v in run.items() if k != "store"})
-                if method not in registry:
-                    notes.append(f"skipped {method}: not in the method registry "
-                                 f"(available: {', '.join(sorted(registry))})")
-                    continue
-                cls = METHODS[method]
-                # a typo or a bad value is refused here, before anything starts (the checkpoint is planned)
-                cls.check_options({**opts, "checkpoint": "planned"} if cls.learned else opts)
-                why = _fits(cls, run, opts)
-                if why:
-                    notes.append(f"skipped {method} input={run['input']} window={run['window']}: {why}")
-                    continue
-                train_hash = None
-                if cls.needs_training(run["input"], opts):
-                    t = {**_train_section(train_opts, method), **cell_train}
-                    task = {"source": run["source"], "input": run["input"], "interval": run["interval"],
-                            **{k: v for k, v in t.items() if k not in TRAIN_FIELDS}}
-                    if run["window"] is not None:  # a non-uniform cell needs a model of its own window
-                        task.update(window=run["window"], seed=run["seed"])
-                    cls.check_train_options(task)
-                    tconf = {"method": method, "store": sid, "train": {k: t[k] for k in sorted(t) if k in TRAIN_FIELDS},
-                             "options": task}
-                    train_hash = config_hash({**tconf, **stamp})
-                    if train_hash not in trains:
-                        d = out / "train" / f"{method}-{train_hash}"
-                        trains[train_hash] = Job("train", train_hash, d, tconf,
-                                                 {**tconf, "kind": "train", "store_path": str(store), "dir": str(d)},
-                                                 cpus=train_cpus)
-                cconf = {"method": method, "store": sid, **run, "options": opts,
-                         "train": trains[train_hash].config if train_hash else None}
-                h = config_hash({**cconf, **stamp})
-                extra = tables_of(cconf) if tables_of else []
-                if h in cells:
-                    cells[h].tables = sorted(set(cells[h].tables) | set(tables) | set(extra))
-                    continue
-                d = out / "cells" / f"{method}-{h}"
-                options = dict(opts)
-                if train_hash:
-                    options["checkpoint"] = str(trains[train_hash].dir / "model.pt")
-                spec = {"kind": "run", "store_path": str(store), "method": method, "run": run, "options": options,
-                        "dir": str(d)}
-                cells[h] = Job("run", h, d, cconf, spec, cpus=1, needs=train_hash,
-                               tables=sorted(set(tables) | set(extra)))
+    stores = {st: store_identity(st) for st in _stores(config)}
+    for store, grid, values in ((st, g, v) for st in stores for g in grids
+                                for v in expand_grid({k: x for k, x in g.items() if k != "table"})):
+        sid = stores[store]
+        tables = grid.get("table", [])
+        tables = tables if isinstance(tables, list) else [tables]
+        run, opts, cell_train = _split_cell({**fixed_run, **values})
+        method = run.pop("method", None)
+        if method is None:
+            raise DwbenchError("every grid needs a `method:` list")
+        run = check_options("a sweep cell's run", RUN_OPTIONS, {k: v for k, v in run.items() if k != "store"})
+        if method not in registry:
+            notes.append(f"skipped {method}: not in the method registry (available: {', '.join(sorted(registry))})")
+            continue
+        cls = METHODS[method]
+        # a typo or a bad value is refused here, before anything starts (the checkpoint is planned)
+        cls.check_options({**opts, "checkpoint": "planned"} if cls.learned else opts)
+        why = _fits(cls, run, opts)
+        if why:
+            notes.append(f"skipped {method} input={run['input']} window={run['window']}: {why}")
+            continue
+        training = None
+        if cls.needs_training(run["input"], opts):
+            training = _training_job(cls, method, run, opts, {**_train_section(train_opts, method), **cell_train},
+                                     sid, store, out, stamp, train_cpus)
+            training = trains.setdefault(training.hash, training)
+        cconf = {"method": method, "store": sid, **run, "options": opts,
+                 "train": training.config if training else None}
+        h = config_hash({**cconf, **stamp})
+        tables = sorted(set(tables) | set(tables_of(cconf) if tables_of else []))
+        if h in cells:
+            cells[h].tables = sorted(set(cells[h].tables) | set(tables))
+            continue
+        d = out / "cells" / f"{method}-{h}"
+        options = {**opts, **({"checkpoint": str(training.dir / "model.pt")} if training else {})}
+        work = {"kind": "run", "store_path": str(store), "method": method, "run": run, "options": options,
+                "dir": str(d)}
+        cells[h] = Job("run", h, d, cconf, work, cpus=1, needs=training.hash if training else None, tables=tables)
     if not cells:
         raise DwbenchError("the sweep has no cell to run" + (f" ({notes[0]})" if notes else ""))
     return Plan(out, list(cells.values()), trains, sorted(set(notes)), config)

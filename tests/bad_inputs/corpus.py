@@ -636,6 +636,244 @@ def case_report_out_missing_folder(tmp, ctx):
     return Case(["report", str(ctx.run_dir), "--out", str(out)], ("nowhere",), out=out)
 
 
+# -- issue 16, as an attacker of each boundary would ------------------------------------------------------------
+
+def _tampered(ctx: Context, tmp: Path, edit: Callable[[h5py.File], None]) -> Path:
+    p = _copy_store(ctx, tmp)
+    with h5py.File(p, "r+") as f:
+        edit(f)
+    return p
+
+
+def _edit_first(name: str, value) -> Callable[[h5py.File], None]:
+    def edit(f):
+        d = _first_sequence(f)[name]
+        a = d[()]
+        a[(0,) * a.ndim] = value
+        d[...] = a
+    return edit
+
+
+_STORE_ATTACKS = {
+    "root_joint_out_of_range": (lambda f: f.attrs.__setitem__("root_joint", 99), ("bad.h5", "root_joint")),
+    "schema_version_fraction": (lambda f: f.attrs.__setitem__("schema_version", 1.5), ("bad.h5", "schema_version")),
+    "schema_version_array": (lambda f: f.attrs.__setitem__("schema_version", np.array([1, 1])),
+                             ("bad.h5", "schema_version")),
+    "subject_is_a_dataset": (lambda f: (f["sequences"].__delitem__("S9"),
+                                        f["sequences"].create_dataset("S9", data=np.zeros(3))), ("bad.h5", "S9")),
+    "zero_frames": (lambda f: _first_sequence(f).attrs.__setitem__("n_frames", 0), ("bad.h5", "frame")),
+    "nan_gt3d": (_edit_first("gt3d", np.nan), ("bad.h5", "gt3d", "nan")),
+    "inf_gt3d": (_edit_first("gt3d", np.inf), ("bad.h5", "gt3d", "inf")),
+    "nan_confidence": (_edit_first("sources/gt/confidence", np.nan), ("bad.h5", "confidence")),
+    "negative_confidence": (_edit_first("sources/gt/confidence", -1.0), ("bad.h5", "confidence")),
+}
+
+
+def _store_attack(name: str):
+    edit, expect = _STORE_ATTACKS[name]
+
+    def make(tmp, ctx):
+        return Case(_run(_tampered(ctx, tmp, edit), tmp / "out"), expect, out=tmp / "out")
+    make.__name__ = f"case_store_{name}"
+    return case(make)
+
+
+for _name in _STORE_ATTACKS:
+    _store_attack(_name)
+
+_HUGE = str(2 ** 70)
+_OPTION_ATTACKS = {
+    # prepare: values that used to exit 0 with empty or NaN heatmaps, or die later of a MemoryError
+    "prepare_sigma_zero": (["--sigma", "0"], ("--sigma",)),
+    "prepare_sigma_nan": (["--sigma", "nan"], ("--sigma",)),
+    "prepare_heatmap_size_huge": (["--heatmap-size", "100000"], ("--heatmap-size",)),
+    "prepare_jobs_overflow": (["--jobs", _HUGE], ("--jobs",)),
+    "prepare_seed_negative": (["--seed", "-1"], ("--seed",)),
+}
+
+
+def _prepare_attack(name: str):
+    extra, expect = _OPTION_ATTACKS[name]
+
+    def make(tmp, ctx):
+        return Case(_prepare_sample(tmp / "out.h5", *extra), expect, out=tmp / "out.h5")
+    make.__name__ = f"case_{name}"
+    return case(make)
+
+
+for _name in _OPTION_ATTACKS:
+    _prepare_attack(_name)
+
+
+@case
+def case_prepare_max_frames_zero(tmp, ctx):
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "0", "--out", str(tmp / "out.h5")],
+                ("--max-frames",), out=tmp / "out.h5")
+
+
+@case
+def case_prepare_max_frames_negative(tmp, ctx):
+    return Case(["prepare", "sample", "--quiet", "--max-frames", "-3", "--out", str(tmp / "out.h5")],
+                ("--max-frames",), out=tmp / "out.h5")
+
+
+def _train_mcc(ctx: Context, out: Path, *extra: str) -> list[str]:
+    return ["train", "--method", "interp-mcc", "--store", str(ctx.store), "--input", "sync", "--interval", "2",
+            "--quiet", *TINY_MCC, *extra, "--out", str(out)]
+
+
+@case
+def case_train_batch_size_zero(tmp, ctx):
+    return Case(_train_mcc(ctx, tmp / "out", "--batch-size", "0"), ("--batch-size",), out=tmp / "out")
+
+
+@case
+def case_train_batch_size_negative(tmp, ctx):
+    return Case(_train_mcc(ctx, tmp / "out", "--batch-size", "-1"), ("--batch-size",), out=tmp / "out")
+
+
+@case
+def case_train_epochs_negative(tmp, ctx):
+    return Case(_train_mcc(ctx, tmp / "out", "--epochs", "-2"), ("--epochs",), out=tmp / "out")
+
+
+@case
+def case_train_seed_negative(tmp, ctx):
+    return Case(_train_mcc(ctx, tmp / "out", "--seed", "-1"), ("--seed",), out=tmp / "out")
+
+
+@case
+def case_train_option_not_a_number(tmp, ctx):
+    return Case(_train_mcc(ctx, tmp / "out", "--option", "frame_stride=often"), ("frame_stride",), out=tmp / "out")
+
+
+@case
+def case_run_eval_stride_overflow(tmp, ctx):
+    return Case(_run(ctx.store, tmp / "out", "--eval-stride", _HUGE), ("--eval-stride",), out=tmp / "out")
+
+
+@case
+def case_run_option_not_a_number(tmp, ctx):
+    return Case(_run(ctx.store, tmp / "out", "--option", "weighted=perhaps"), ("weighted",), out=tmp / "out")
+
+
+@case
+def case_run_unknown_option(tmp, ctx):
+    return Case(_run(ctx.store, tmp / "out", "--option", "lamda=0.5"), ("lamda",), out=tmp / "out")
+
+
+@case
+def case_run_renamed_output_option(tmp, ctx):
+    return Case(_run(ctx.store, tmp / "out", "--output", "capture"), ("--output", "--score-at"), out=tmp / "out")
+
+
+# files dwbench wrote, damaged before they are read back
+
+@case
+def case_model_without_config(tmp, ctx):
+    import torch
+
+    blob = torch.load(ctx.model_dir / "model.pt", map_location="cpu", weights_only=False)
+    del blob["config"]
+    p = tmp / "model.pt"
+    torch.save(blob, p)
+    return Case(_mcc_run(ctx, tmp / "out", p, "2"), ("model.pt",), out=tmp / "out")
+
+
+@case
+def case_train_resume_truncated_checkpoint(tmp, ctx):
+    out = tmp / "tr"
+    shutil.copytree(ctx.model_dir, out)
+    (out / "model.pt").unlink()
+    data = (out / "checkpoint.pt").read_bytes()
+    (out / "checkpoint.pt").write_bytes(data[: len(data) // 3])
+    return Case(_train_mcc(ctx, out), ("checkpoint.pt", "not readable"), out=out / "model.pt")
+
+
+@case
+def case_report_metrics_list_valued_field(tmp, ctx):
+    import json
+
+    bad = tmp / "bad_run"
+    shutil.copytree(ctx.run_dir, bad)
+    m = json.loads((bad / "metrics.json").read_text())
+    m["mpjpe_mm"] = [1, 2, 3]
+    (bad / "metrics.json").write_text(json.dumps(m))
+    return Case(["report", str(bad)], ("bad_run/metrics.json", "mpjpe_mm"))
+
+
+@case
+def case_report_metrics_not_utf8(tmp, ctx):
+    bad = tmp / "bad_run"
+    shutil.copytree(ctx.run_dir, bad)
+    (bad / "metrics.json").write_bytes(b'{"method": "\xff\xfe"}')
+    return Case(["report", str(bad)], ("bad_run/metrics.json",))
+
+
+# sweep configurations
+
+def _sweep(tmp: Path, text: str) -> Case:
+    (tmp / "cfg").mkdir()
+    (tmp / "cfg" / "sweep.yaml").write_text(text)
+    out = tmp / "out" / "sw"
+    (tmp / "out").mkdir()
+    return Case(["sweep", str(tmp / "cfg" / "sweep.yaml"), "--out", str(out), "--quiet"], ("sweep.yaml",), out=out)
+
+
+def _sweep_case(name: str, body: str, *expect: str):
+    def make(tmp, ctx):
+        c = _sweep(tmp, body.replace("STORE", str(ctx.store)))
+        c.expect = (*c.expect, *expect)
+        return c
+    make.__name__ = f"case_sweep_{name}"
+    return case(make)
+
+
+_sweep_case("run_not_a_mapping", "store: STORE\nrun: [1, 2]\ngrid: {method: triangulate}\n", "mapping")
+_sweep_case("store_not_a_path", "store: 5\ngrid: {method: triangulate}\n", "store")
+_sweep_case("unknown_top_level_key", "store: STORE\ngird: {method: triangulate}\ngrid: {method: triangulate}\n",
+            "gird")
+_sweep_case("million_cells", "store: STORE\ngrid: {method: triangulate, seed: [" + ", ".join(map(str, range(1000)))
+            + "], eval_stride: [" + ", ".join(map(str, range(1, 1001))) + "]}\n", "cells")
+_sweep_case("grid_key_typo", "store: STORE\ngrid: {method: triangulate, intervl: [1, 6]}\n", "intervl")
+_sweep_case("grid_bad_value", "store: STORE\ngrid: {method: triangulate, interval: [1, zero]}\n", "interval")
+_sweep_case("renamed_run_option", "store: STORE\ngrid: {method: triangulate, output: capture}\n", "score_at")
+_sweep_case("not_yaml", "store: [STORE\ngrid: {\n", "yaml")
+
+
+# no self-destruction
+
+@case
+def case_report_out_is_its_own_input(tmp, ctx):
+    run_dir = tmp / "run"
+    shutil.copytree(ctx.run_dir, run_dir)
+    before = (run_dir / "metrics.json").read_bytes()
+    c = Case(["report", str(run_dir), "--out", str(run_dir / "metrics.json")], ("metrics.json", "input"))
+    c.cleanup = lambda: None if (run_dir / "metrics.json").read_bytes() == before else (_ for _ in ()).throw(
+        AssertionError("report overwrote the metrics.json it read"))
+    return c
+
+
+@case
+def case_prepare_motion_out_is_its_own_input(tmp, ctx):
+    d = _motion_dir(tmp, {"walking": np.zeros((20, 17, 3), np.float32)})
+    before = (d / "S9.npz").read_bytes()
+    c = Case(_prepare_motion(d, d / "S9.npz"), ("S9.npz", "input"))
+    c.cleanup = lambda: None if (d / "S9.npz").read_bytes() == before else (_ for _ in ()).throw(
+        AssertionError("prepare overwrote its own input"))
+    return c
+
+
+@case
+def case_prepare_over_a_foreign_file(tmp, ctx):
+    notes = tmp / "notes.h5"
+    notes.write_text("my notes")
+    c = Case(_prepare_sample(notes), ("notes.h5", "not a dwbench store"))
+    c.cleanup = lambda: None if notes.read_text() == "my notes" else (_ for _ in ()).throw(
+        AssertionError("prepare replaced a file it did not write"))
+    return c
+
+
 # -- the good artefacts -------------------------------------------------------------------------------------
 
 TINY_MCC = ["--max-steps", "4", "--batch-size", "8", "--option", "width=8", "--option", "layers=1",

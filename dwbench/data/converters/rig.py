@@ -145,8 +145,8 @@ def load_rig(name_or_path: str | Path, subject: str | None = None) -> list[Camer
             raise DwbenchError("rig 'h36m' has per-subject cameras: give a subject")
         return load_h36m_cameras(subject)
     if str(name_or_path) == "3dhp":
-        spec = json.loads((data_specs_dir() / "mpi_inf_3dhp_cameras.json").read_text())
-        return rotate_world([Camera.from_dict(d) for d in spec["cameras"]], Y_UP_TO_Z_UP)
+        doc = json.loads((data_specs_dir() / "mpi_inf_3dhp_cameras.json").read_text())
+        return rotate_world([Camera.from_dict(d) for d in doc["cameras"]], Y_UP_TO_Z_UP)
     path = Path(name_or_path)
     if not path.is_file():
         raise DwbenchError(f"rig must be one of {', '.join(RIGS)} or a camera.calibration file", path)

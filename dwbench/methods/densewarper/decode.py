@@ -1,4 +1,4 @@
-"""Heatmaps -> 2D joints, and the robust 2D loss of DenseWarper (reference-implementation.md §1.4, §5).
+"""Heatmaps -> 2D joints, and the 2D losses of DenseWarper (reference-implementation.md §1.4, §5).
 
 Constants of the official code are given at its 96x96 heatmaps (sigma 3 px); they scale with the heatmap
 size here: at 64x64 the soft-argmax window radius 7.5 px becomes 5 px and the loss scale c = 8 px becomes
@@ -50,3 +50,37 @@ def joint_2d_smooth_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch
     d = (pred - target).abs().sum(-1)
     rho = (abs(alpha) - 2) / alpha * (((d / c) ** 2 / abs(alpha - 2) + 1) ** (alpha / 2) - 1)
     return (rho * (weight >= 0.5)).mean() * 1000.0
+
+
+def joint_2d_l1_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """Mean per-joint L1 distance ``|dx| + |dy|`` in heatmap px (joints with weight < 0.5 count as 0, as in
+    :func:`joint_2d_smooth_loss`).
+
+    The official robust loss saturates: at 64x64 its gradient peaks near c (5 px), is a sixth of that at 16 px
+    and 1/250 at 30 px, so a joint that moved that far between its view's capture and the target frame gives the
+    Warper almost no gradient. L1's gradient does not depend on the distance, so large motions (intervals of 6
+    and more) are pulled on as hard as small ones.
+
+    Args:
+        pred, target: (*, J, 2) heatmap px; weight: (*, J).
+
+    Returns:
+        scalar loss (heatmap px).
+    """
+    if pred.shape != target.shape or pred.shape[:-1] != weight.shape:
+        raise DwbenchError(f"joint_2d_l1_loss: pred, target (*, J, 2) and weight (*, J) disagree: "
+                           f"{tuple(pred.shape)}, {tuple(target.shape)}, {tuple(weight.shape)}")
+    return ((pred - target).abs().sum(-1) * (weight >= 0.5)).mean()
+
+
+#: the 2D training losses by name (``--option loss=...`` of DenseWarper's training)
+LOSSES = ("robust", "l1")
+
+
+def loss_fn(name: str, heatmap_size: int):
+    """The loss ``name`` of :data:`LOSSES` as ``f(pred, target, weight) -> scalar`` at this heatmap size."""
+    if name == "robust":
+        return lambda pred, target, weight: joint_2d_smooth_loss(pred, target, weight, heatmap_size=heatmap_size)
+    if name == "l1":
+        return joint_2d_l1_loss
+    raise DwbenchError(f"loss must be one of {', '.join(LOSSES)}, got {name!r}")

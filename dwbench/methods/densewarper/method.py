@@ -15,7 +15,8 @@ forward).
 
 Training (:class:`DenseWarperTask`): block groups of the train split under the same schedule (interval or
 window), every ``group_stride``-th group (official: 20), batch 4, Adam 1e-3 (the paper's table; the official
-code uses 1e-4), robust 2D loss (Barron, reference-implementation.md §1.4) on the soft-argmax of every warped
+code uses 1e-4), robust 2D loss (Barron, reference-implementation.md §1.4; ``loss=l1`` for one that does not
+saturate on large motions) on the soft-argmax of every warped
 (view, frame) heatmap against the GT joint of that frame projected into that view's crop
 (``loss_target=own-frame`` reproduces the official code's supervision with the view's own frame, §7.1).
 Validation: root-relative MPJPE of the method on every ``val_stride``-th block group of the test split (the
@@ -39,6 +40,7 @@ from ...train import check_compatible, load_model_file
 from .. import register
 from ...options import Option
 from ..base import Method
+from .decode import LOSSES, loss_fn
 from .groups import (GROUPINGS, Group, decode_targets, group_inputs, output_frames_of, schedule_groups,
                      target_keypoints)
 from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per_group
@@ -121,6 +123,8 @@ class DenseWarper(Method):
                              choices=("fused", "own")),
         "group_stride": Option(20, "use every n-th training group (official 20)", minimum=1),
         "val_stride": Option(64, "validate on every n-th test group, spread over each clip", minimum=1),
+        "loss": Option("robust", "2D loss: robust (official Barron α=-10, flat beyond ~16 px) or l1",
+                       choices=LOSSES),
         "loss_target": Option("target-frame", "supervise with the target frame's pose or the view's own",
                               choices=("target-frame", "own-frame")),
         "max_val_sequences": Option(4, "validate on at most this many test sequences", minimum=1),
@@ -304,6 +308,7 @@ class DenseWarperTask:
         warp_input: ``fused`` (default: the warps move the fused map, so training starts from the fusion-only
             result) or ``own`` (the official code: the warps move the view's own captured heatmap).
         group_stride: use every n-th training group (official 20); val_stride: every n-th test group.
+        loss: ``robust`` (default: the official Barron loss) or ``l1`` (:mod:`.decode`).
         loss_target: ``target-frame`` (default) or ``own-frame`` (official code's supervision).
         max_val_sequences: validate on at most this many test sequences.
         cache_mb: keep up to this many MB of training items' heatmaps and fused maps in memory across epochs
@@ -317,7 +322,7 @@ class DenseWarperTask:
     def __init__(self, store, *, source: str = "gt", input: str = "sparse", interval=1, window=None, seed=0,
                  arch: str = "cpu", channels=None, blocks=None, offset_stride=None, fusion: str = "paper",
                  lam=0.5, warp_input: str = "fused", group_stride=20, val_stride=64,
-                 loss_target: str = "target-frame",
+                 loss: str = "robust", loss_target: str = "target-frame",
                  max_val_sequences=4, cache_mb=4096, **unknown):
         from ...run_spec import RunSpec
 
@@ -327,6 +332,8 @@ class DenseWarperTask:
             raise DwbenchError(f"{METHOD} is trained on sparse interleaved input (--input sparse), not {input!r}")
         if arch not in ("cpu", "official"):
             raise DwbenchError(f"{METHOD}: arch must be cpu or official, got {arch!r}")
+        if loss not in LOSSES:
+            raise DwbenchError(f"{METHOD}: loss must be one of {', '.join(LOSSES)}, got {loss!r}")
         if loss_target not in ("target-frame", "own-frame"):
             raise DwbenchError(f"{METHOD}: loss_target must be target-frame or own-frame, got {loss_target!r}")
         if fusion not in FUSIONS:
@@ -350,6 +357,7 @@ class DenseWarperTask:
             raise DwbenchError(f"source {source!r} has no heatmaps: prepare with --heatmaps params or dense",
                                self.store_path)
         self.size = first.heatmap_size(source)
+        self.loss_name, self._loss = loss, loss_fn(loss, self.size)
         self.arch = {"n_views": self.store.n_views, "n_joints": len(self.store.joint_names),
                      "heatmap_size": self.size, "lam": float(lam), "fusion": fusion, "warp_input": warp_input,
                      **base}
@@ -379,7 +387,7 @@ class DenseWarperTask:
 
     def config(self) -> dict:
         return {**self.key, "arch": self.arch, "source": self.source, "group_stride": self.group_stride,
-                "loss_target": self.loss_target}
+                "loss": self.loss_name, "loss_target": self.loss_target}
 
     def build_model(self) -> DenseWarperModel:
         return DenseWarperModel(**self.arch)
@@ -423,14 +431,12 @@ class DenseWarperTask:
 
     def loss(self, model: DenseWarperModel, batch) -> torch.Tensor:
         from ...data.heatmaps import soft_argmax_windowed
-        from .decode import joint_2d_smooth_loss
-
         h, fused, kp, w = batch
         refined = model(h, fused)
         M = h.shape[1]
         off = ~torch.eye(M, dtype=torch.bool, device=h.device)           # only warped (view, frame) entries
         coords, _ = soft_argmax_windowed(refined[:, off])
-        return joint_2d_smooth_loss(coords, kp[:, off], w[:, off], heatmap_size=self.size)
+        return self._loss(coords, kp[:, off], w[:, off])
 
     def validate(self, model: DenseWarperModel) -> dict:
         from ...metrics import mpjpe_root_relative

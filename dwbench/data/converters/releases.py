@@ -49,10 +49,10 @@ def h36m_sequences(*, positions_3d=None, positions_2d=(), toolbox_pkl=None, tool
 
 def prepare_h36m(out: str | os.PathLike, *, split: str = "all", subjects: list[str] | None = None,
                  positions_3d=None, positions_2d=(), toolbox_pkl=None, toolbox_cameras=None, mmpose_npz=None,
-                 mmpose_cameras=None, expmap_dir=None, **store) -> Path:
+                 mmpose_cameras=None, expmap_dir=None, **build_opts) -> Path:
     """``dwbench prepare h36m``: one Human3.6M release form (see :func:`h36m_sequences`) -> a store.
 
-    ``**store``: :func:`dwbench.data.prepare.build_store`'s options (sources, heatmaps, ..., jobs, quiet)."""
+    ``**build_opts``: :func:`dwbench.data.prepare.build_store`'s options (sources, heatmaps, ..., jobs, quiet)."""
     from ..prepare import build_store
 
     seqs, files, form = h36m_sequences(subjects=subjects, positions_3d=positions_3d, positions_2d=positions_2d,
@@ -61,14 +61,14 @@ def prepare_h36m(out: str | os.PathLike, *, split: str = "all", subjects: list[s
     seqs = _filter_split(seqs, split)
     config = {"command": "prepare h36m", "form": form, "split": split, "subjects": subjects}
     return build_store(seqs, out, dataset="h36m", config=config, inputs=files, total=len(seqs),
-                       **{"sources": ["gt"], **store})
+                       **{"sources": ["gt"], **build_opts})
 
 
 def prepare_3dhp(root: str | os.PathLike, out: str | os.PathLike, *, views=(0, 2, 7, 8), test: bool = False,
-                 subjects: list[str] | None = None, **store) -> Path:
+                 subjects: list[str] | None = None, **build_opts) -> Path:
     """``dwbench prepare 3dhp``: MPI-INF-3DHP training sequences (or, with ``test``, the test set) -> a store.
 
-    ``**store``: :func:`dwbench.data.prepare.build_store`'s options (sources, heatmaps, ..., jobs, quiet)."""
+    ``**build_opts``: :func:`dwbench.data.prepare.build_store`'s options (sources, heatmaps, ..., jobs, quiet)."""
     from ..prepare import build_store
     from .mpi_inf_3dhp import load_mpi_inf_3dhp
 
@@ -80,4 +80,4 @@ def prepare_3dhp(root: str | os.PathLike, out: str | os.PathLike, *, views=(0, 2
     files = sorted(Path(root).rglob("annot_data.mat" if test else "annot.mat"))
     config = {"command": "prepare 3dhp", "views": list(views), "test": test, "subjects": subjects}
     return build_store(seqs, out, dataset="3dhp", config=config, inputs=files, total=len(seqs),
-                       **{"sources": ["gt"], **store})
+                       **{"sources": ["gt"], **build_opts})
