@@ -6,10 +6,12 @@
 # epochs: the numbers show how the methods compare on this sample, not what a full training reaches.
 run:
   split: test
+# one CPU per training: the brief trainings then run beside each other and beside the runs that need none
+train_cpus: 1
 train:
   interp-mcc: {max_steps: 100}
   adafuse: {max_steps: 10}
-  densewarper: {max_steps: 12, batch_size: 2, group_stride: 2, val_stride: 16, max_val_sequences: 2}
+  densewarper: {max_steps: 6, batch_size: 2, group_stride: 2, val_stride: 16, max_val_sequences: 2}
 tables:
   # the paper's per-action tables are at interval 1; the interval table shows the rest
   - name: per-action

@@ -101,6 +101,8 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
         raise DwbenchError("no method of the reproduce configuration is available", store)
     config = {"store": str(Path(store).resolve()), "run": dict(recipe.get("run") or {}),
               "train": dict(recipe.get("train") or {}), "grid": grids}
+    if recipe.get("train_cpus"):
+        config["train_cpus"] = int(recipe["train_cpus"])
     if quick:
         q = recipe.get("quick") or {}
         config["run"].update(q.get("run") or {})

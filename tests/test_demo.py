@@ -24,6 +24,7 @@ def small_sample(tmp_path_factory) -> Path:
 def test_demo_grid_plans_every_method_and_table(small_sample, tmp_path):
     spec, config, notes = demo_config(small_sample)
     assert notes == []                                    # no method of the grid is missing from the registry
+    assert config["train_cpus"] == 1                      # brief trainings run beside each other and the runs
     plan = plan_sweep(config, tmp_path / "demo")
     assert plan.notes == []                               # no cell was left out as unrunnable
     methods = {c.config["method"] for c in plan.cells}
@@ -33,7 +34,7 @@ def test_demo_grid_plans_every_method_and_table(small_sample, tmp_path):
     assert sorted(t.config["method"] for t in plan.trains.values()) == ["adafuse", "adafuse", "densewarper",
                                                                         "interp-mcc"]
     dw_train = next(t for t in plan.trains.values() if t.config["method"] == "densewarper")
-    assert dw_train.config["train"]["max_steps"] == 12 and dw_train.config["train"]["batch_size"] == 2
+    assert dw_train.config["train"]["max_steps"] == 6 and dw_train.config["train"]["batch_size"] == 2
     for table in ("per-action", "interval", "ablation"):
         assert any(table in c.tables for c in plan.cells), table
     ablation = {c.config["options"].get("ablation") for c in plan.cells if "ablation" in c.tables}
@@ -58,6 +59,10 @@ def test_demo_command_runs_end_to_end_and_resumes(tmp_path):
     assert "## interval (MPJPE mm, root-relative)" in r.stdout
     pngs = {Path(p).name for p in summary["plots"] if p.endswith(".png")}
     assert {"per_action_mpjpe.png", "vs_interval.png", "train_densewarper_sparse_k1_sb-like.png"} <= pngs
+    for p in summary["plots"]:  # every figure fits a page at its DPI (the PNG header's width)
+        if p.endswith(".png"):
+            width = int.from_bytes(Path(p).read_bytes()[16:20], "big")
+            assert 300 < width <= 2000, (p, width)
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     assert "[1/3]" not in again.stdout                     # the store is kept

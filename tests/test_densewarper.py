@@ -149,9 +149,9 @@ def test_training_is_deterministic_and_resumable(store, tmp_path):
 
 
 @pytest.mark.parametrize("fusion", ["paper", "official"])
-def test_cached_training_items_are_what_would_be_recomputed(store, tmp_path, fusion):
-    """The in-memory item cache changes nothing: the same batches bit for bit, and the same trained weights with
-    the cache off and with it on over two epochs (the second reads every item from the cache)."""
+def test_cached_training_items_are_what_would_be_recomputed(store, fusion):
+    """The in-memory item cache changes nothing: the same batches bit for bit (the paper fusion's items are kept
+    as one map per view broadcast over the frames, the official fusion's whole)."""
     from dwbench.methods.densewarper.method import DenseWarperTask
 
     opts = {"source": SB, "interval": 1, "group_stride": 4, "fusion": fusion}
@@ -161,8 +161,13 @@ def test_cached_training_items_are_what_would_be_recomputed(store, tmp_path, fus
     assert cached._cache and not fresh._cache
     for a, b, c in zip(first, again, recomputed):
         assert torch.equal(a, b) and torch.equal(a, c)
+
+
+def test_training_with_the_cache_gives_the_same_weights(store, tmp_path):
+    """The same trained weights with the cache off and with it on over two epochs (the second reads every item
+    from the cache); the paper fusion's broadcast items are the cache's special case."""
     train = {"source": SB, "input": "sparse", "interval": 1, "group_stride": 45, "val_stride": 64,
-             "max_val_sequences": 1, "channels": 4, "blocks": 1, "fusion": fusion}
+             "max_val_sequences": 1, "channels": 4, "blocks": 1, "fusion": "paper"}
     runs = [train_method("densewarper", store, tmp_path / str(mb), quiet=True, epochs=2, batch_size=2,
                          options={**train, "cache_mb": mb}) for mb in (0, 4096)]
     for k in runs[0]["state_dict"]:

@@ -312,7 +312,9 @@ def test_error_over_time_plot(tmp_path):
             "group": [i // 4 for i in range(40)]}
     (d / "schedule.json").write_text(json.dumps({"40": {"kind": "interleaved", "captures": caps}}))
     files = write_plots([d], tmp_path / "figs")
-    png = next(p for p in files if p.name == "error_over_time_run.png")
+    # a folder called `run` (as in a sweep cell) is named after what the run is
+    png = next(p for p in files if p.name.startswith("error_over_time_") and p.suffix == ".png")
+    assert png.name == "error_over_time_densewarper_sparse_k1_sb.png", png.name
     w, h = _png_size(png)
     assert w > 600 and h > 400
 

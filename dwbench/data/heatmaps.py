@@ -299,7 +299,8 @@ def _decode_local(p: np.ndarray, size: int, truncate: float | None):
     float16); the result is certified equal to the whole-map decode when (a) no pixel outside the patches can
     reach the patches' maximum (each mode is bounded there by its Gaussian at the patch edge) and (b) the
     soft-argmax window around the maximum lies inside the patches. Returns coords (N, 2), peak (N,) and the
-    certified mask (N,); uncertified rows are left for the whole-map decode.
+    certified mask (N,); uncertified rows are left for the whole-map decode. One function: the render, the
+    bounds and the certificate share every intermediate array of this hot path (prepare's decode).
     """
     import torch
 

@@ -167,6 +167,41 @@ def n_jobs(jobs: int | None) -> int:
     return int(jobs)
 
 
+def _store_plan(dataset: str, sources: list[str], heatmaps: str, heatmap_size: int, crop_size: int,
+                sigma: float | None, truncate: float | None, seed: int, config: dict | None, inputs: list,
+                crop_from: str) -> tuple[dict, str, dict]:
+    """:func:`build_store`'s options checked, and what follows from them: (provenance, part key, render options
+    of :func:`write_part`). The part key hashes everything a part depends on, so changed options or inputs never
+    reuse an old part."""
+    if heatmaps not in HEATMAP_MODES:
+        raise DwbenchError(f"unknown heatmap mode {heatmaps!r} (known: {', '.join(HEATMAP_MODES)})")
+    if not sources:
+        raise DwbenchError("no 2D source requested (use --source gt)")
+    parsed = [parse_source(s) for s in sources]
+    names = [name for name, _, _ in parsed]
+    if len(set(names)) != len(names):
+        raise DwbenchError(f"2D source listed twice: {', '.join(names)}")
+    if int(heatmap_size) < 4 or int(crop_size) < 1:
+        raise DwbenchError(f"heatmap size must be >= 4 px and crop size >= 1 px, got {heatmap_size}, {crop_size}")
+    sigma = default_sigma(heatmap_size) if sigma is None else float(sigma)
+    truncate = check_truncate(truncate)
+    if crop_from not in CROP_FROM:
+        raise DwbenchError(f"--crop-from must be one of {', '.join(CROP_FROM)}, got {crop_from!r}")
+    options = {"dataset": dataset, "sources": names, "heatmaps": heatmaps, "heatmap_size": int(heatmap_size),
+               "crop_size": int(crop_size), "sigma": sigma, "truncate": truncate, "seed": int(seed)}
+    if crop_from != "gt":  # only when set, so that stores written before the option keep their part key
+        options["crop_from"] = crop_from
+    full_config = {**(config or {}), **options}
+    # a heatmaps:PATH source is an input like the dataset's files: its hash goes into provenance and the part key
+    heatmap_files = [opts["path"] for _, kind, opts in parsed if kind == "heatmaps"]
+    prov = provenance(full_config, seed, [*inputs, *heatmap_files])
+    key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
+                       "version": prov["version"]})
+    render = {"heatmaps": heatmaps, "size": int(heatmap_size), "crop_size": int(crop_size), "sigma": sigma,
+              "truncate": truncate, "seed": int(seed), "crop_from": crop_from}
+    return prov, key, render
+
+
 def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, dataset: str, sources: list[str],
                 heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None,
                 truncate: float | None = DEFAULT_TRUNCATE, seed: int = 0, config: dict | None = None,
@@ -202,33 +237,9 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
     inputs = list(inputs)
     refuse_own_input(out, inputs)
     refuse_foreign_file(out, is_store_file, "store", overwrite)
-    if heatmaps not in HEATMAP_MODES:
-        raise DwbenchError(f"unknown heatmap mode {heatmaps!r} (known: {', '.join(HEATMAP_MODES)})")
-    if not sources:
-        raise DwbenchError("no 2D source requested (use --source gt)")
-    parsed = [parse_source(s) for s in sources]
-    names = [name for name, _, _ in parsed]
-    if len(set(names)) != len(names):
-        raise DwbenchError(f"2D source listed twice: {', '.join(names)}")
-    if int(heatmap_size) < 4 or int(crop_size) < 1:
-        raise DwbenchError(f"heatmap size must be >= 4 px and crop size >= 1 px, got {heatmap_size}, {crop_size}")
-    sigma = default_sigma(heatmap_size) if sigma is None else float(sigma)
-    truncate = check_truncate(truncate)
-    if crop_from not in CROP_FROM:
-        raise DwbenchError(f"--crop-from must be one of {', '.join(CROP_FROM)}, got {crop_from!r}")
+    prov, key, render = _store_plan(dataset, sources, heatmaps, heatmap_size, crop_size, sigma, truncate, seed,
+                                    config, inputs, crop_from)
     workers = n_jobs(jobs)
-    options = {"dataset": dataset, "sources": names, "heatmaps": heatmaps, "heatmap_size": int(heatmap_size),
-               "crop_size": int(crop_size), "sigma": sigma, "truncate": truncate, "seed": int(seed)}
-    if crop_from != "gt":  # only when set, so that stores written before the option keep their part key
-        options["crop_from"] = crop_from
-    full_config = {**(config or {}), **options}
-    # a heatmaps:PATH source is an input like the dataset's files: its hash goes into provenance and the part key
-    heatmap_files = [opts["path"] for _, kind, opts in parsed if kind == "heatmaps"]
-    prov = provenance(full_config, seed, [*inputs, *heatmap_files])
-    key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
-                       "version": prov["version"]})
-    render = {"heatmaps": heatmaps, "size": int(heatmap_size), "crop_size": int(crop_size), "sigma": sigma,
-              "truncate": truncate, "seed": int(seed), "crop_from": crop_from}
     skel = specs.skeleton("h36m17")
     with output_lock(out):  # one writer per output: a second one is refused, naming this one's PID
         writer = None

@@ -303,7 +303,8 @@ def simulate(gt_keypoints: np.ndarray, cameras: list[Camera], params: dict, rng_
 def _simulate_v1(gt, cameras, params, rng_seed, *, fps, action, gt3d) -> Detections:
     """Version 1 (``sb-like@1``, ``cpn-like@1``), kept bit for bit so that stores and numbers written with it
     stay reproducible. Its confidence is computed from the sampled error and its second heatmap mode sits at
-    the true joint as strongly as the keypoint's: both are why version 2 exists (see the module doc)."""
+    the true joint as strongly as the keypoint's: both are why version 2 exists (see the module doc). Frozen:
+    it is not refactored (its draws' order is its bytes, pinned by a test)."""
     V, T, J, _ = gt.shape
     names = skeleton("h36m17").names
     idx = lambda n: _joint_index(names, n)  # noqa: E731
@@ -475,6 +476,10 @@ def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed
 
     The keypoints and confidences returned here are the main modes' centres and amplitudes; the detector's
     answer, the decode of its rendered heatmap, is :func:`read_out` (the prepare pipeline applies it).
+
+    One function on purpose: it is the profile's definition, read top to bottom against
+    ``data_specs/noise_profiles.yaml``, and the order of its draws is what makes a version's bytes (stores
+    prepared with it stay reproducible), so it is not split into pieces that could be called out of order.
     """
     V, T, J, _ = gt.shape
     names = skeleton("h36m17").names

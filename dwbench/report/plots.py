@@ -179,8 +179,27 @@ def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     handles = []
     if loss:
-        handles += ax.plot(*zip(*loss), color="tab:blue", label="training loss")
+        from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator
+
+        steps, values = (np.asarray(a, float) for a in zip(*loss))
+        if len(values) >= 20:  # batch-to-batch noise hides the trend: the raw loss faint, its running mean bold
+            w = max(5, len(values) // 20)
+            smooth = np.convolve(values, np.ones(w) / w, mode="valid")
+            ax.plot(steps, values, color="tab:blue", alpha=0.25, linewidth=0.8)
+            handles += ax.plot(steps[w - 1:], smooth, color="tab:blue", label=f"training loss (mean of {w} steps)")
+        else:
+            handles += ax.plot(steps, values, color="tab:blue", label="training loss")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_yscale("log")
+        # plain numbers (3, 10, 30), not 3x10^0; minor labels only where a decade has no major one to read
+        plain = FuncFormatter(lambda v, _: f"{v:g}")
+        ax.yaxis.set_major_formatter(plain)
+        lo, hi = (min(v for _, v in loss), max(v for _, v in loss))
+        if hi / max(lo, 1e-12) < 100:
+            ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 3.0, 5.0)))
+            ax.yaxis.set_minor_formatter(plain)
+        else:
+            ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     ax.set_xlabel("step")
     ax.set_ylabel("loss", color="tab:blue")
     if val:
@@ -321,8 +340,7 @@ def plot_skeleton(run_dir: str | os.PathLike, store_path: str | os.PathLike, seq
 
 def _figure_name(run: Run) -> str:
     """A file-name slug of what a run is: label, input, interval or window, 2D source, e.g.
-    ``densewarper-fusion-only_sparse_k1_sb-like`` (a sweep's run folders are all called ``run``, so their folder
-    names say nothing)."""
+    ``densewarper-fusion-only_sparse_k1_sb-like`` (for a sweep's run folders, which are all called ``run``)."""
     import re
 
     m = run.metrics
@@ -355,10 +373,11 @@ def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, 
         if any(r.get("window") is not None for r in runs):
             files += plot_vs_window(runs, out_dir / "vs_window", metric)
         bar.advance(task)
-        names = [_figure_name(r) for r in runs]
+        # a run folder's own name, except a sweep's (all called `run`): what the run is
+        names = [_figure_name(r) if r.path.name == "run" else r.name.replace(os.sep, "_") for r in runs]
         for r, safe in zip(runs, names):
-            if names.count(safe) > 1:  # two runs that the slug does not tell apart: add their folder
-                safe += "_" + (r.path.parent.name if r.path.name == "run" else r.name).replace(os.sep, "_")
+            if names.count(safe) > 1:  # two runs that the slug does not tell apart: add their cell folder
+                safe += "_" + r.path.parent.name
             log = train_log_path(r)
             if log is not None:
                 files += plot_training_curve(log, out_dir / f"train_{safe}", title=f"training: {r.label}")

@@ -38,7 +38,7 @@ from ...schedule import spread_indices
 from ...errors import DwbenchError
 from ...train import check_compatible, load_model_file
 from .. import register
-from ...options import Option
+from ...options import Option, check_options
 from ..base import Method
 from .decode import LOSSES, loss_fn
 from .groups import (GROUPINGS, Group, decode_targets, group_inputs, output_frames_of, schedule_groups,
@@ -326,18 +326,14 @@ class DenseWarperTask:
                  max_val_sequences=4, cache_mb=4096, **unknown):
         from ...run_spec import RunSpec
 
-        if unknown:
-            raise DwbenchError(f"{METHOD} training has no option {sorted(unknown)[0]!r}")
+        # the declared options are the one check (types, choices, ranges); a task built from Python gets it too
+        check_options(f"{METHOD} training", DenseWarper.TRAIN_OPTIONS, {
+            "source": source, "input": input, "interval": interval, "window": window, "seed": seed, "arch": arch,
+            "channels": channels, "blocks": blocks, "offset_stride": offset_stride, "fusion": fusion, "lam": lam,
+            "warp_input": warp_input, "group_stride": group_stride, "val_stride": val_stride, "loss": loss,
+            "loss_target": loss_target, "max_val_sequences": max_val_sequences, "cache_mb": cache_mb, **unknown})
         if input != "sparse":
             raise DwbenchError(f"{METHOD} is trained on sparse interleaved input (--input sparse), not {input!r}")
-        if arch not in ("cpu", "official"):
-            raise DwbenchError(f"{METHOD}: arch must be cpu or official, got {arch!r}")
-        if loss not in LOSSES:
-            raise DwbenchError(f"{METHOD}: loss must be one of {', '.join(LOSSES)}, got {loss!r}")
-        if loss_target not in ("target-frame", "own-frame"):
-            raise DwbenchError(f"{METHOD}: loss_target must be target-frame or own-frame, got {loss_target!r}")
-        if fusion not in FUSIONS:
-            raise DwbenchError(f"{METHOD}: fusion must be one of {', '.join(FUSIONS)}, got {fusion!r}")
         self.store_path = str(store)
         self.store = open_store(store)
         self.source = source
@@ -361,23 +357,20 @@ class DenseWarperTask:
         self.arch = {"n_views": self.store.n_views, "n_joints": len(self.store.joint_names),
                      "heatmap_size": self.size, "lam": float(lam), "fusion": fusion, "warp_input": warp_input,
                      **base}
-        spec = RunSpec(input="sparse", interval=self.interval, window=self.window, seed=self.seed)
-
-        def schedule_for(seq):
-            return spec.schedule(seq.n_frames, self.store.n_views, seq.fps)
-
-        self._schedule_for = schedule_for
-        self.items: list[tuple[str, Group]] = []
-        for name in names:
-            seq = self.store.sequence(name)
-            gs = schedule_groups(schedule_for(seq), "block")
-            self.items += [(name, g) for g in gs[::self.group_stride]]
+        self.spec = RunSpec(input="sparse", interval=self.interval, window=self.window, seed=self.seed)
+        self.items: list[tuple[str, Group]] = [
+            (name, g) for name in names
+            for g in schedule_groups(self._schedule_for(self.store.sequence(name)), "block")[::self.group_stride]]
         self.val_names = self.store.sequence_names(split="test")[:int(max_val_sequences)] or names[:1]
-        self.key = schedule_key(schedule_for(first))
+        self.key = schedule_key(self._schedule_for(first))
         self._seqs: dict = {}
         self.cache_mb = float(cache_mb)
         self._cache: dict = {}
         self._cache_bytes = 0
+
+    def _schedule_for(self, seq):
+        """The training schedule of one sequence (the run spec of this interval or window)."""
+        return self.spec.schedule(seq.n_frames, self.store.n_views, seq.fps)
 
     def sequence(self, name: str):
         """The store's sequence reader, kept so its small arrays (keypoints, heatmap parameters) are read once."""
