@@ -722,49 +722,35 @@ def _train_mcc(ctx: Context, out: Path, *extra: str) -> list[str]:
             "--quiet", *TINY_MCC, *extra, "--out", str(out)]
 
 
-@case
-def case_train_batch_size_zero(tmp, ctx):
-    return Case(_train_mcc(ctx, tmp / "out", "--batch-size", "0"), ("--batch-size",), out=tmp / "out")
+# option attacks on train and run: (extra arguments, what the error line names)
+_TRAIN_ATTACKS = {
+    "batch_size_zero": (["--batch-size", "0"], ("--batch-size",)),
+    "batch_size_negative": (["--batch-size", "-1"], ("--batch-size",)),
+    "epochs_negative": (["--epochs", "-2"], ("--epochs",)),
+    "seed_negative": (["--seed", "-1"], ("--seed",)),
+    "option_not_a_number": (["--option", "frame_stride=often"], ("frame_stride",)),
+}
+_RUN_ATTACKS = {
+    "eval_stride_overflow": (["--eval-stride", _HUGE], ("--eval-stride",)),
+    "option_not_a_number": (["--option", "weighted=perhaps"], ("weighted",)),
+    "unknown_option": (["--option", "lamda=0.5"], ("lamda",)),
+    "renamed_output_option": (["--output", "capture"], ("--output", "--score-at")),
+}
 
 
-@case
-def case_train_batch_size_negative(tmp, ctx):
-    return Case(_train_mcc(ctx, tmp / "out", "--batch-size", "-1"), ("--batch-size",), out=tmp / "out")
+def _command_attack(command: str, name: str, extra: list[str], expect: tuple[str, ...]):
+    def make(tmp, ctx):
+        out = tmp / "out"
+        argv = _train_mcc(ctx, out, *extra) if command == "train" else _run(ctx.store, out, *extra)
+        return Case(argv, expect, out=out)
+    make.__name__ = f"case_{command}_{name}"
+    return case(make)
 
 
-@case
-def case_train_epochs_negative(tmp, ctx):
-    return Case(_train_mcc(ctx, tmp / "out", "--epochs", "-2"), ("--epochs",), out=tmp / "out")
-
-
-@case
-def case_train_seed_negative(tmp, ctx):
-    return Case(_train_mcc(ctx, tmp / "out", "--seed", "-1"), ("--seed",), out=tmp / "out")
-
-
-@case
-def case_train_option_not_a_number(tmp, ctx):
-    return Case(_train_mcc(ctx, tmp / "out", "--option", "frame_stride=often"), ("frame_stride",), out=tmp / "out")
-
-
-@case
-def case_run_eval_stride_overflow(tmp, ctx):
-    return Case(_run(ctx.store, tmp / "out", "--eval-stride", _HUGE), ("--eval-stride",), out=tmp / "out")
-
-
-@case
-def case_run_option_not_a_number(tmp, ctx):
-    return Case(_run(ctx.store, tmp / "out", "--option", "weighted=perhaps"), ("weighted",), out=tmp / "out")
-
-
-@case
-def case_run_unknown_option(tmp, ctx):
-    return Case(_run(ctx.store, tmp / "out", "--option", "lamda=0.5"), ("lamda",), out=tmp / "out")
-
-
-@case
-def case_run_renamed_output_option(tmp, ctx):
-    return Case(_run(ctx.store, tmp / "out", "--output", "capture"), ("--output", "--score-at"), out=tmp / "out")
+for _name, (_extra, _expect) in _TRAIN_ATTACKS.items():
+    _command_attack("train", _name, _extra, _expect)
+for _name, (_extra, _expect) in _RUN_ATTACKS.items():
+    _command_attack("run", _name, _extra, _expect)
 
 
 # files dwbench wrote, damaged before they are read back
