@@ -66,13 +66,7 @@ def worker_init() -> None:
     worker behind."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    try:
-        import ctypes
-
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except (OSError, AttributeError):  # not Linux: workers end when their queue closes
-        pass
+    die_with_parent(signal.SIGKILL)  # not Linux: workers end when their queue closes
 
 
 def _raise_interrupt(signum, frame) -> None:
@@ -96,11 +90,13 @@ def sigterm_as_interrupt():
 
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:
-    """``preexec_fn`` of a child process: Linux sends it ``sig`` when the thread that started it dies (a sweep's
-    job processes get SIGTERM, stop cleanly and leave a resumable state when their sweep is SIGKILLed)."""
+    """In a child process (a ``preexec_fn`` or a pool initializer): Linux sends it ``sig`` when the thread that
+    started it dies (a sweep's job processes get SIGTERM, stop cleanly and leave a resumable state when their
+    sweep is SIGKILLed; prepare's workers get SIGKILL). Elsewhere it does nothing."""
     try:
         import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)  # PR_SET_PDEATHSIG
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, sig)
     except (OSError, AttributeError):
         pass
