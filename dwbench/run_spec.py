@@ -12,9 +12,11 @@ from typing import Any
 
 from .errors import DwbenchError
 from .options import Option, check_options
-from .schedule import OUTPUTS as SCORE_AT  # the schedule's output modes: where a pose is output and scored
 
 INPUTS = ("full", "sparse", "sync")
+#: where a pose is output (and scored): at capture frames or at every frame (the schedule's output modes;
+#: defined here, not in dwbench.schedule, so that the CLI reads its run options without importing numpy)
+SCORE_AT = ("capture", "every-frame")
 #: run options that were renamed: old name -> new name (the old spelling is refused with a pointer)
 RENAMED = {"output": "score_at"}
 

@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 
 from .errors import DwbenchError
+from .run_spec import SCORE_AT as OUTPUTS  # the output modes, defined once with the run's settings
 
 KINDS = ("full", "interleaved", "nonuniform", "sync")
-OUTPUTS = ("capture", "every-frame")
 CAPTURE_DTYPE = np.dtype([("frame", np.int64), ("view", np.int64), ("time_ms", np.float64), ("group", np.int64)])
 
 # Independent random streams, so that e.g. adding drops does not change a nonuniform placement.
