@@ -425,17 +425,21 @@ def train_cmd(method, store, source, input_, interval, epochs, max_steps, val_ev
     click.echo(f"trained {method}: {last.get('step', 0)} steps, loss {loss_now:.4g} {val} -> {out}")
 
 
+def _exit_if_failed(failed: list[str], what: str, how: str) -> None:
+    """Name each failed job's log and exit with status 1 (finished cells stay reusable)."""
+    for log in failed:
+        click.echo(f"failed: see {log}", err=True)
+    if failed:
+        click.echo(f"dwbench: {len(failed)} {what} failed; fix the cause and {how}", err=True)
+        sys.exit(1)
+
+
 def _echo_sweep(result: dict) -> None:
     """The sweep's summary; exit status 1 when a job failed (finished cells stay reusable: rerun, or rerun with
     --retry-failed once the cause is fixed)."""
     counts = ", ".join(f"{n} {k}" for k, n in sorted(result["counts"].items()))
     click.echo(f"cells: {counts}; report {result['report'][0]}; index {result['index']}")
-    for log in result["failed"]:
-        click.echo(f"failed: see {log}", err=True)
-    if result["failed"]:
-        click.echo(f"dwbench: {len(result['failed'])} job(s) failed; fix the cause and rerun with --retry-failed",
-                   err=True)
-        sys.exit(1)
+    _exit_if_failed(result["failed"], "job(s)", "rerun with --retry-failed")
 
 
 def _sweep_options(f):
@@ -554,11 +558,7 @@ def demo_cmd(out, max_frames, quiet):
     from .demo import run_demo
 
     summary = run_demo(out, max_frames=max_frames, quiet=quiet, echo=click.echo)
-    for log in summary["failed"]:
-        click.echo(f"failed: see {log}", err=True)
-    if summary["failed"]:
-        click.echo(f"dwbench: {len(summary['failed'])} demo job(s) failed; fix the cause and rerun", err=True)
-        sys.exit(1)
+    _exit_if_failed(summary["failed"], "demo job(s)", "rerun")  # a rerun retries them
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -180,8 +180,8 @@ def _fits(cls, run: dict, opts: dict) -> str | None:
     return None
 
 
-def _training_job(cls, method: str, run: dict, opts: dict, train: dict, sid: dict, store: Path, out: Path,
-                  stamp: dict, train_cpus: int) -> Job:
+def _training_job(cls, method: str, run: dict, train: dict, sid: dict, store: Path, out: Path, stamp: dict,
+                  train_cpus: int) -> Job:
     """The training a learned cell needs: its schedule (source, input, interval, window) and the training options
     that apply to it (``train``: shared, per-method and the cell's ``train.`` keys), checked before anything
     starts; hashed by that configuration alone, so cells that need the same model share it."""
@@ -250,8 +250,8 @@ def plan_sweep(config: dict, out: str | os.PathLike, *, train_cpus: int = 1,
             continue
         training = None
         if cls.needs_training(run["input"], opts):
-            training = _training_job(cls, method, run, opts, {**_train_section(train_opts, method), **cell_train},
-                                     sid, store, out, stamp, train_cpus)
+            training = _training_job(cls, method, run, {**_train_section(train_opts, method), **cell_train}, sid,
+                                     store, out, stamp, train_cpus)
             training = trains.setdefault(training.hash, training)
         cconf = {"method": method, "store": sid, **run, "options": opts,
                  "train": training.config if training else None}
