@@ -326,25 +326,22 @@ class DenseWarperTask:
                  max_val_sequences=4, cache_mb=4096, **unknown):
         from ...run_spec import RunSpec
 
-        # the declared options are the one check (types, choices, ranges); a task built from Python gets it too
-        check_options(f"{METHOD} training", DenseWarper.TRAIN_OPTIONS, {
+        # the declared options are the one check and coercion (types, choices, ranges, defaults); a task built from
+        # Python gets it too
+        o = check_options(f"{METHOD} training", DenseWarper.TRAIN_OPTIONS, {
             "source": source, "input": input, "interval": interval, "window": window, "seed": seed, "arch": arch,
             "channels": channels, "blocks": blocks, "offset_stride": offset_stride, "fusion": fusion, "lam": lam,
             "warp_input": warp_input, "group_stride": group_stride, "val_stride": val_stride, "loss": loss,
             "loss_target": loss_target, "max_val_sequences": max_val_sequences, "cache_mb": cache_mb, **unknown})
-        if input != "sparse":
+        if o["input"] != "sparse":
             raise DwbenchError(f"{METHOD} is trained on sparse interleaved input (--input sparse), not {input!r}")
         self.store_path = str(store)
         self.store = open_store(store)
-        self.source = source
-        self.interval = 1 if interval is None else int(interval)
-        self.window = None if window in (None, "", "None") else int(window)
-        self.seed = int(seed or 0)
-        base = dict(CPU_ARCH if arch == "cpu" else OFFICIAL_ARCH)
-        for k, v in (("channels", channels), ("blocks", blocks), ("offset_stride", offset_stride)):
-            if v is not None:
-                base[k] = int(v)
-        self.loss_target, self.group_stride, self.val_stride = loss_target, int(group_stride), int(val_stride)
+        self.source = source = o["source"]
+        self.interval, self.window, self.seed = o["interval"], o["window"], o["seed"]
+        base = dict(CPU_ARCH if o["arch"] == "cpu" else OFFICIAL_ARCH)
+        base.update({k: o[k] for k in ("channels", "blocks", "offset_stride") if o[k] is not None})
+        self.loss_target, self.group_stride, self.val_stride = o["loss_target"], o["group_stride"], o["val_stride"]
         names = self.store.sequence_names(split="train")
         if not names:
             raise DwbenchError("the store has no train split to train on", self.store_path)
@@ -353,18 +350,18 @@ class DenseWarperTask:
             raise DwbenchError(f"source {source!r} has no heatmaps: prepare with --heatmaps params or dense",
                                self.store_path)
         self.size = first.heatmap_size(source)
-        self.loss_name, self._loss = loss, loss_fn(loss, self.size)
+        self.loss_name, self._loss = o["loss"], loss_fn(o["loss"], self.size)
         self.arch = {"n_views": self.store.n_views, "n_joints": len(self.store.joint_names),
-                     "heatmap_size": self.size, "lam": float(lam), "fusion": fusion, "warp_input": warp_input,
-                     **base}
+                     "heatmap_size": self.size, "lam": o["lam"], "fusion": o["fusion"],
+                     "warp_input": o["warp_input"], **base}
         self.spec = RunSpec(input="sparse", interval=self.interval, window=self.window, seed=self.seed)
         self.items: list[tuple[str, Group]] = [
             (name, g) for name in names
             for g in schedule_groups(self._schedule_for(self.store.sequence(name)), "block")[::self.group_stride]]
-        self.val_names = self.store.sequence_names(split="test")[:int(max_val_sequences)] or names[:1]
+        self.val_names = self.store.sequence_names(split="test")[:o["max_val_sequences"]] or names[:1]
         self.key = schedule_key(self._schedule_for(first))
         self._seqs: dict = {}
-        self.cache_mb = float(cache_mb)
+        self.cache_mb = o["cache_mb"]
         self._cache: dict = {}
         self._cache_bytes = 0
 
