@@ -194,8 +194,7 @@ def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
         # plain numbers (3, 10, 30), not 3x10^0; minor labels only where a decade has no major one to read
         plain = FuncFormatter(lambda v, _: f"{v:g}")
         ax.yaxis.set_major_formatter(plain)
-        lo, hi = (min(v for _, v in loss), max(v for _, v in loss))
-        if hi / max(lo, 1e-12) < 100:
+        if values.max() / max(values.min(), 1e-12) < 100:
             ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 3.0, 5.0)))
             ax.yaxis.set_minor_formatter(plain)
         else:
