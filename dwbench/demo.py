@@ -24,7 +24,7 @@ from typing import Callable
 
 from .errors import DwbenchError
 
-SPEC = "demo.yaml"
+RECIPE = "demo.yaml"
 SOURCES = ["gt", "synthetic:sb-like"]
 
 
@@ -33,7 +33,7 @@ def demo_config(store: str | Path) -> tuple[dict, dict, list[str]]:
     from .geometry.camera import data_specs_dir
     from .reproduce import load_recipe, reproduce_config
 
-    recipe = load_recipe(data_specs_dir() / SPEC)
+    recipe = load_recipe(data_specs_dir() / RECIPE)
     config, notes = reproduce_config(store, recipe=recipe)
     return recipe, config, notes
 

@@ -17,14 +17,14 @@ from .errors import DwbenchError
 from .geometry.camera import data_specs_dir
 from .sweep import Plan, run_sweep
 
-SPEC = "reproduce.yaml"
+RECIPE = "reproduce.yaml"
 
 
 def load_recipe(path: str | os.PathLike | None = None) -> dict:
     """The built-in reproduce configuration (``data_specs/reproduce.yaml``) or the one at ``path``."""
     import yaml
 
-    path = Path(path) if path else data_specs_dir() / SPEC
+    path = Path(path) if path else data_specs_dir() / RECIPE
     try:
         recipe = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as e:
