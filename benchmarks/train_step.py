@@ -9,6 +9,7 @@ epoch (the cache filling) and in later epochs (cached), their ratios, the larges
 two models and of their parameters after the steps (same results, to float rounding).
 
     .venv/bin/python benchmarks/train_step.py [--quick] [--threads 2] [--store S --source SRC] [--interval K]
+        [--compile]
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ def main() -> None:
     ap.add_argument("--interval", type=int, default=1)
     ap.add_argument("--steps", type=int, default=6, help="steps per epoch measured (2 epochs)")
     ap.add_argument("--fusion", default="paper", choices=["paper", "official"])
+    ap.add_argument("--compile", action="store_true",
+                    help="new = today's Warpers through torch.compile (inductor; compiling is in the first epoch)")
+    ap.add_argument("--profile", action="store_true",
+                    help="also profile 2 cached steps of the new model: share of self CPU time per operator")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     steps = 2 if args.quick else args.steps
@@ -64,6 +69,9 @@ def main() -> None:
             b = new_task.batch(np.arange(bs))
             ref.eval(), new.eval()
             infer_diff = (ref(b[0], b[1]) - new(b[0], b[1])).abs().max().item()
+        if args.compile:  # the same modules (parameters shared), each Warper's forward compiled
+            for i, w in enumerate(new.warpers):
+                new.warpers[i] = torch.compile(w)
         opt = {"ref": torch.optim.Adam(ref.parameters(), 1e-3), "new": torch.optim.Adam(new.parameters(), 1e-3)}
         times: dict[str, list[float]] = {"ref": [], "new_first_epoch": [], "new_cached": []}
         losses = {"ref": [], "new": []}
@@ -81,18 +89,36 @@ def main() -> None:
                     losses[name].append(loss.item())
                     key = name if name == "ref" else ("new_first_epoch" if epoch == 0 else "new_cached")
                     times[key].append(dt)
+        profile = _profile(new_task, new, opt["new"], bs) if args.profile else None
         param_diff = max((p - q).abs().max().item() for p, q in zip(ref.parameters(), new.parameters()))
         med = {k: statistics.median(v) for k, v in times.items()}
         print(json.dumps({
             "benchmark": "train_step", "threads": args.threads, "batch": bs, "interval": args.interval,
-            "fusion": args.fusion, "arch": {k: new_task.arch[k] for k in ("channels", "blocks", "offset_stride")},
+            "fusion": args.fusion, "compiled": args.compile,
+            "arch": {k: new_task.arch[k] for k in ("channels", "blocks", "offset_stride")},
             "steps_per_epoch": n, "step_s_median": med,
             "ratio_first_epoch": med["ref"] / med["new_first_epoch"], "ratio_cached": med["ref"] / med["new_cached"],
             "inference_max_abs_diff": infer_diff, "params_max_abs_diff_after_steps": param_diff,
             "loss_max_abs_diff": max(abs(a - b) for a, b in zip(losses["ref"], losses["new"])),
+            "profile_self_cpu_share": profile,
             "note": "ref = WarperStrided + batches recomputed; new = Warper + items cached after first use; "
                     "medians over interleaved steps",
         }, indent=1))
+
+
+def _profile(task, model, optimizer, bs: int) -> dict[str, float]:
+    """Share of self CPU time per operator over 2 training steps (items already cached), largest first."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for i in range(2):
+            loss = task.loss(model, task.batch(np.arange(i * bs, (i + 1) * bs)))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+    rows = [(e.key, e.self_cpu_time_total) for e in prof.key_averages()]
+    total = sum(t for _, t in rows)
+    return {k: round(t / total, 3) for k, t in sorted(rows, key=lambda r: -r[1])[:12]}
 
 
 if __name__ == "__main__":
