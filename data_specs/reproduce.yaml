@@ -10,7 +10,7 @@ run:
   split: test
 train:
   adafuse: {width: cpu}
-# `--quick`: a few training steps, every 4th group scored (small enough for 2 cores in minutes).
+# `--quick`: a few training steps, about 1/4 of each clip's frames scored (small enough for 2 cores in minutes).
 quick:
   run: {eval_stride: 4}
   # ...or a larger stride, so that at most about this many test frames are scored per cell (a store of all of

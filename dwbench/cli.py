@@ -147,7 +147,8 @@ Example:
 @click.option("--source", default=RunSpec.source, show_default=True, help="2D source in the store (gt, cpn, ...).")
 @click.option("--split", default=RunSpec.split, show_default=True, help="Split whose sequences are run.")
 @click.option("--eval-stride", type=COUNT, default=RunSpec.eval_stride, show_default=True,
-              help="Score every N-th group only.")
+              help="Score only about 1/N of each clip's frames: whole groups spread over the clip "
+                   "(every N-th group at interval 1).")
 @click.option("--fill", type=click.Choice(["hold", "linear"]), default=None,
               help="Sparse triangulation: hold each view's last 2D, or interpolate it.")
 @click.option("--checkpoint", type=click.Path(), default=None, help="model.pt of a learned method.")

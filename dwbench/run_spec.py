@@ -52,7 +52,8 @@ class RunSpec:
         window: X, non-uniform window in capture slots (sparse input only), or None.
         source: the store's 2D source read by the method.
         split: the split whose sequences are run.
-        eval_stride: score every n-th group, spread over each clip.
+        eval_stride: score about 1/n of each clip's frames, whole groups spread over the clip, whatever the
+            schedule (every n-th group at interval 1; :func:`dwbench.schedule.strided_groups`).
         seed: seed of the schedule's random parts (non-uniform placement, jitter, drops).
         score_at: output a pose (and score it) at ``capture`` frames or at ``every-frame``.
         jitter_ms: capture-time jitter sigma (ms).
@@ -64,7 +65,7 @@ class RunSpec:
     window: int | None = _field(None, "non-uniform window (capture slots)", type=int, minimum=2)
     source: str = _field("gt", "2D source")
     split: str = _field("test", "split whose sequences are run")
-    eval_stride: int = _field(1, "score every n-th group, spread over each clip", minimum=1)
+    eval_stride: int = _field(1, "score about 1/n of each clip's frames (every n-th group at interval 1)", minimum=1)
     seed: int = _field(0, "schedule seed", minimum=0)
     score_at: str = _field("capture", "frames output and scored", choices=SCORE_AT)
     jitter_ms: float = _field(0.0, "capture-time jitter sigma (ms)", minimum=0)

@@ -24,7 +24,7 @@ from .methods import Method, get_method
 from .outputs import output_lock
 from .provenance import provenance
 from .run_spec import INPUTS, RunSpec, schedule_kind  # noqa: F401  (schedule_kind: part of this module's API)
-from .schedule import Schedule, spread_indices
+from .schedule import Schedule, scored_mask
 
 #: metrics.json's layout version (data_specs/metrics.schema.json)
 METRICS_SCHEMA_VERSION = 1
@@ -48,13 +48,6 @@ def frame_metrics(pred: np.ndarray, gt: np.ndarray, frames: np.ndarray, root: in
     return {"mpjpe_mm": metrics.mpjpe_root_relative(pred, gt, root), "mpjpe_abs_mm": metrics.mpjpe(pred, gt),
             "p_mpjpe_mm": metrics.p_mpjpe(pred, gt), "n_mpjpe_mm": metrics.n_mpjpe(pred, gt, root),
             "mpjve_mm": vel, "pck150": metrics.pck(pred, gt, 150.0, root), "auc": metrics.auc(pred, gt, root=root)}
-
-
-def scored_mask(schedule: Schedule, eval_stride: int) -> np.ndarray:
-    """(N_out,) bool: the output frames that are scored, those of every ``eval_stride``-th group spread over the
-    whole clip (:func:`dwbench.schedule.spread_indices`; the clip's start is not favoured)."""
-    groups = np.unique(schedule.output_groups)
-    return np.isin(schedule.output_groups, groups[spread_indices(len(groups), eval_stride)])
 
 
 def _check_out(out: Path) -> Path:

@@ -75,6 +75,11 @@ class Schedule:
         return int(self.captures.shape[0])
 
     @property
+    def group_span(self) -> int:
+        """Frames one group covers (``K`` for full, ``V*K`` interleaved and sync, ``X*K`` nonuniform)."""
+        return _span_slots(self.kind, self.n_views, self.window) * self.interval
+
+    @property
     def interval_ms(self) -> float:
         """The frame interval ``K`` in ms."""
         return self.interval * 1000.0 / self.fps
@@ -177,9 +182,14 @@ def _check_params(kind, n_frames, n_views, interval, window, fps, jitter_ms, dro
         raise DwbenchError(f"unknown output mode {output!r} (known: {', '.join(OUTPUTS)})")
 
 
+def _span_slots(kind: str, V: int, X: int | None) -> int:
+    """Capture slots one group spans: one for full, V for interleaved and sync, the window X for nonuniform."""
+    return {"full": 1, "interleaved": V, "sync": V, "nonuniform": X}[kind]
+
+
 def _nominal(kind, n_frames, V, K, X, t0, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """Nominal captures (frame, view, group) (N,) each, the number of groups and the group span in frames."""
-    span_slots = {"full": 1, "interleaved": V, "sync": V, "nonuniform": X}[kind]
+    span_slots = _span_slots(kind, V, X)
     span = span_slots * K  # frames covered by one group
     # A group is complete when its last capture slot lies inside the sequence.
     last_slot = t0 + (span_slots - 1) * K
@@ -208,16 +218,32 @@ def _nominal(kind, n_frames, V, K, X, t0, rng) -> tuple[np.ndarray, np.ndarray, 
     return frames.astype(np.int64), views.astype(np.int64), groups.astype(np.int64), n_groups, span
 
 
-def spread_indices(n: int, stride: int) -> np.ndarray:
-    """Every ``stride``-th of ``n`` items, spread over the whole range: the centres of ``ceil(n / stride)`` equal
-    parts (stride 1: all). Strided scoring and validation pick groups with it, so that a clip's estimate does
-    not favour its start (where a subject often stands still) whatever the interval; the same rule for every
-    method keeps runs comparable. (n,) -> (ceil(n / stride),) int64 increasing."""
-    n, stride = int(n), int(stride)
-    if n <= 0:
-        return np.zeros(0, np.int64)
-    k = -(-n // stride)
-    return np.floor((np.arange(k) + 0.5) * n / k).astype(np.int64)
+def strided_groups(schedule: "Schedule", stride: int) -> np.ndarray:
+    """The output groups that strided scoring and validation keep: whole groups, spread over the clip, whose output
+    frames are about 1/``stride`` of the clip's frames whatever the schedule.
+
+    ``ceil(G * F / (stride * N_out))`` of the G output groups (all when that is more), where F = G * group span
+    is the frames the groups cover and N_out their output frames: every ``stride``-th group at interval 1 (one
+    output per frame), ``K`` times as many at interval K when a pose is output per capture (a group then spans K
+    times the frames for the same outputs), so that large intervals are not scored on K times fewer frames. The
+    centres of that many equal parts of the clip, so that neither its start (where a subject often stands still)
+    nor its end is favoured; the same rule for every method of a schedule keeps runs comparable.
+
+    Returns (k,) int64 increasing group ids (those of ``schedule.output_groups``).
+    """
+    groups = np.unique(schedule.output_groups)
+    G, n_out = len(groups), int(schedule.output_frames.size)
+    if G == 0:
+        return groups.astype(np.int64)
+    covered = G * schedule.group_span
+    k = min(G, -(-G * covered // (int(stride) * n_out)))
+    return groups[np.floor((np.arange(k) + 0.5) * G / k).astype(np.int64)]
+
+
+def scored_mask(schedule: "Schedule", stride: int) -> np.ndarray:
+    """(N_out,) bool: the output frames strided scoring (``--eval-stride``) and validation score, those of the
+    groups :func:`strided_groups` keeps."""
+    return np.isin(schedule.output_groups, strided_groups(schedule, stride))
 
 
 def make_schedule(kind: str, n_frames: int, n_views: int, *, interval: int = 1, window: int | None = None,

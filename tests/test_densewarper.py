@@ -175,6 +175,22 @@ def test_training_with_the_cache_gives_the_same_weights(store, tmp_path):
     assert runs[0]["config"] == runs[1]["config"]  # the cache is not a training option
 
 
+@pytest.mark.parametrize("interval", [1, 6])
+def test_validation_scores_the_groups_a_strided_run_scores(store120, interval):
+    """Validation at ``val_stride`` N reads exactly the frames ``--eval-stride N`` scores (one rule), and its
+    rule and numbers are in the training config (a checkpoint validated otherwise is not resumed)."""
+    from dwbench.methods.densewarper.groups import output_frames_of
+    from dwbench.methods.densewarper.method import VALIDATION_RULE, DenseWarperTask
+    from dwbench.schedule import scored_mask
+
+    task = DenseWarperTask(store120, source=SB, interval=interval, val_stride=4, max_val_sequences=2)
+    for name in task.val_names:
+        sched = task._schedule_for(task.sequence(name))
+        expected = sched.output_frames[scored_mask(sched, 4)]
+        np.testing.assert_array_equal(np.sort(output_frames_of(task.val_groups(name))), expected)
+    assert task.config()["validation"] == {"rule": VALIDATION_RULE, "stride": 4, "max_sequences": 2}
+
+
 @pytest.mark.parametrize("schedule", [{"interval": 6}, {"interval": 12}, {"window": 6}, {"window": 10},
                                       {"window": 12}], ids=lambda s: "-".join(f"{k}{v}" for k, v in s.items()))
 def test_other_intervals_and_windows_train_and_run(tmp_path_factory, store120, schedule):

@@ -100,13 +100,12 @@ def test_full_beats_sparse_and_stride_subsamples_groups(store, tmp_path):
     assert strided["eval_stride"] == 3
     # Every 3rd group of 4 outputs, spread over the clip: 200 frames -> 50 groups -> 17 scored; 150 -> 37 -> 13.
     assert strided["n_frames"] == 4 * (17 + 13)
-    from dwbench.schedule import spread_indices
-
     with h5py.File(tmp_path / "st" / "predictions.h5", "r") as f:
         s = f["sequences/S9/Walking_1/scored"][()]
         frames = f["sequences/S9/Walking_1/frames"][()]
         n_groups = len(frames) // 4
-        np.testing.assert_array_equal(s, np.isin(frames // 4, spread_indices(n_groups, 3)))
+        k = -(-n_groups // 3)                 # the centres of ceil(G / 3) equal parts of the clip
+        np.testing.assert_array_equal(s, np.isin(frames // 4, np.floor((np.arange(k) + 0.5) * n_groups / k)))
 
 
 class _Broken(Method):

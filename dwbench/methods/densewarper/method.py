@@ -19,8 +19,10 @@ code uses 1e-4), robust 2D loss (Barron, reference-implementation.md §1.4; ``lo
 saturate on large motions) on the soft-argmax of every warped
 (view, frame) heatmap against the GT joint of that frame projected into that view's crop
 (``loss_target=own-frame`` reproduces the official code's supervision with the view's own frame, §7.1).
-Validation: root-relative MPJPE of the method on every ``val_stride``-th block group of the test split (the
-official code validates on the test set too).
+Validation: root-relative MPJPE of the method on the block groups of the first ``max_val_sequences`` test
+sequences that strided scoring keeps at ``val_stride`` (about 1/``val_stride`` of each clip's frames, spread over it:
+:func:`dwbench.schedule.strided_groups`; the official code validates on the test set too). The rule and both
+numbers are part of the training config, so a resumed training's curve stays on one validation subset.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ import torch
 
 from ...data.store import open_store
 from ...device import model_device
-from ...schedule import spread_indices
+from ...schedule import scored_mask
 from ...errors import DwbenchError
 from ...train import check_compatible, load_model_file
 from .. import register
@@ -47,6 +49,9 @@ from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per
 
 METHOD = "densewarper"
 # The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
+#: how validation groups are chosen (:func:`dwbench.schedule.strided_groups`), recorded in the training config: a
+#: checkpoint validated by another rule (before it: every n-th group whatever the interval) is not resumed
+VALIDATION_RULE = "time-share"
 CPU_ARCH = {"channels": 16, "blocks": 2, "offset_stride": 4}
 OFFICIAL_ARCH = {"channels": 128, "blocks": 20, "offset_stride": 1}
 
@@ -122,7 +127,8 @@ class DenseWarper(Method):
         "warp_input": Option("fused", "the map the warps move: fused (starts at fusion-only) or own (official)",
                              choices=("fused", "own")),
         "group_stride": Option(20, "use every n-th training group (official 20)", minimum=1),
-        "val_stride": Option(64, "validate on every n-th test group, spread over each clip", minimum=1),
+        "val_stride": Option(64, "validate on about 1/n of each test clip's frames (every n-th group at interval 1)",
+                             minimum=1),
         "loss": Option("robust", "2D loss: robust (official Barron α=-10, flat beyond ~16 px) or l1",
                        choices=LOSSES),
         "loss_target": Option("target-frame", "supervise with the target frame's pose or the view's own",
@@ -307,7 +313,8 @@ class DenseWarperTask:
         fusion, lam: which fused maps the Warpers learn from (paper formula by default).
         warp_input: ``fused`` (default: the warps move the fused map, so training starts from the fusion-only
             result) or ``own`` (the official code: the warps move the view's own captured heatmap).
-        group_stride: use every n-th training group (official 20); val_stride: every n-th test group.
+        group_stride: use every n-th training group (official 20); val_stride: validate on about 1/n of each test
+            clip's frames (every n-th group at interval 1; :func:`dwbench.schedule.strided_groups`).
         loss: ``robust`` (default: the official Barron loss) or ``l1`` (:mod:`.decode`).
         loss_target: ``target-frame`` (default) or ``own-frame`` (official code's supervision).
         max_val_sequences: validate on at most this many test sequences.
@@ -359,6 +366,7 @@ class DenseWarperTask:
             (name, g) for name in names
             for g in schedule_groups(self._schedule_for(self.store.sequence(name)), "block")[::self.group_stride]]
         self.val_names = self.store.sequence_names(split="test")[:o["max_val_sequences"]] or names[:1]
+        self.max_val_sequences = o["max_val_sequences"]
         self.key = schedule_key(self._schedule_for(first))
         self._seqs: dict = {}
         self.cache_mb = o["cache_mb"]
@@ -377,7 +385,9 @@ class DenseWarperTask:
 
     def config(self) -> dict:
         return {**self.key, "arch": self.arch, "source": self.source, "group_stride": self.group_stride,
-                "loss": self.loss_name, "loss_target": self.loss_target}
+                "loss": self.loss_name, "loss_target": self.loss_target,
+                "validation": {"rule": VALIDATION_RULE, "stride": self.val_stride,
+                               "max_sequences": self.max_val_sequences}}
 
     def build_model(self) -> DenseWarperModel:
         return DenseWarperModel(**self.arch)
@@ -428,14 +438,20 @@ class DenseWarperTask:
         coords, _ = soft_argmax_windowed(refined[:, off])
         return self._loss(coords, kp[:, off], w[:, off])
 
+    def val_groups(self, name: str) -> list[Group]:
+        """The block groups of test sequence ``name`` that validation scores: those a run with ``--eval-stride
+        val_stride`` scores (:func:`dwbench.schedule.strided_groups`)."""
+        schedule = self._schedule_for(self.sequence(name))
+        scored = set(schedule.output_frames[scored_mask(schedule, self.val_stride)].tolist())
+        return [g for g in schedule_groups(schedule, "block") if scored.issuperset(g.frames[g.targets].tolist())]
+
     def validate(self, model: DenseWarperModel) -> dict:
         from ...metrics import mpjpe_root_relative
 
         errors = []
         for name in self.val_names:
             seq = self.sequence(name)
-            groups = schedule_groups(self._schedule_for(seq), "block")
-            groups = [groups[i] for i in spread_indices(len(groups), self.val_stride)]
+            groups = self.val_groups(name)
             for i in range(0, len(groups), 8):
                 chunk = groups[i:i + 8]
                 inp = self._cached(("val", name, i), lambda seq=seq, chunk=chunk: group_inputs(
