@@ -112,7 +112,8 @@ def test_stream_equals_batch_sliding(store, trained):
 
 
 def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):
-    m = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "r", eval_stride=2,
+    # a few groups per clip are enough for what is checked here (the cost and provenance fields, not a number)
+    m = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "r", eval_stride=8,
             options={"checkpoint": str(trained)})
     assert m["model"]["params"] > 0 and m["model"]["flops_per_group"] > 0 and m["ablation"] == "full"
     saved = json.loads((tmp_path / "r" / "metrics.json").read_text())
@@ -121,7 +122,7 @@ def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):
     from dwbench.provenance import file_hash
     assert saved["provenance"]["inputs"][str(trained)] == file_hash(trained)
     assert saved["train_dir"] == str(trained.parent.resolve())
-    f = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "f", eval_stride=2,
+    f = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "f", eval_stride=8,
             options={"ablation": "fusion"})
     assert f["ablation"] == "fusion" and f["model"]["params"] == 0
 
