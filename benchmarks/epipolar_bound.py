@@ -21,7 +21,6 @@ import argparse
 import json
 import tempfile
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +38,13 @@ def evaluate(store_path: str, source: str, interval: int, split: str = "test") -
     from dwbench.geometry.camera import undistort_points
     from dwbench.geometry.epipolar import epipolar_lines, fundamental_from_cameras
     from dwbench.geometry.triangulation import triangulate_cameras
-    from dwbench.metrics import mpjpe_root_relative
+    from dwbench.metrics import aggregate_per_action, mpjpe_root_relative
+    from dwbench.schedule import make_schedule
 
+    labels = ("held", "epipolar", "epipolar_half", "full")
     store = open_store(store_path)
-    per_action: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
-    n_frames = 0
+    errors: dict[str, list] = {label: [] for label in labels}
+    actions: list[np.ndarray] = []
     for name in store.sequence_names(split=split):
         seq = store.sequence(name)
         cams = seq.cameras
@@ -52,15 +53,12 @@ def evaluate(store_path: str, source: str, interval: int, split: str = "test") -
         T, J = kp.shape[1], kp.shape[2]
         und = np.stack([undistort_points(cams[v], kp[v].reshape(-1, 2)).reshape(T, J, 2) for v in range(V)])
         F = {(a, b): fundamental_from_cameras(cams[a], cams[b]) for a in range(V) for b in range(V) if a != b}
-        span = V * interval
-        G = T // span
-        if G == 0:
+        if T < V * interval:
             continue
-        g0 = np.arange(G) * span
-        cap = g0[:, None] + np.arange(V)[None] * interval                    # (G, V) frame of view v's capture
+        cap = make_schedule("interleaved", T, V, interval=interval, fps=seq.fps).groups()  # (G, V) capture frames
+        G = cap.shape[0]
         held = und[np.arange(V)[None], cap]                                    # (G, V, J, 2)
         gt = np.asarray(seq.gt3d, dtype=np.float64)
-        action = name.split("/")[-1].split("_")[0].split(" ")[0]
         for m in range(V):                                                     # target frame: view m's capture
             n = cap[:, m]
             moved, half = held.copy(), held.copy()
@@ -68,17 +66,18 @@ def evaluate(store_path: str, source: str, interval: int, split: str = "test") -
                 if v == m:
                     continue
                 lines = epipolar_lines(F[(m, v)], held[:, m].reshape(-1, 2)[None])[0]
-                moved[:, v] = _project_onto_lines(held[:, v].reshape(-1, 2), lines).reshape(G, J, 2)
-                half[:, v] = _project_onto_lines(held[:, v].reshape(-1, 2), lines, 0.5).reshape(G, J, 2)
+                for out, share in ((moved, 1.0), (half, 0.5)):
+                    out[:, v] = _project_onto_lines(held[:, v].reshape(-1, 2), lines, share).reshape(G, J, 2)
             full = und[:, n]                                                   # (V, G, J, 2)
             for label, uv in (("held", held.transpose(1, 0, 2, 3)), ("epipolar", moved.transpose(1, 0, 2, 3)),
                               ("epipolar_half", half.transpose(1, 0, 2, 3)), ("full", full)):
                 X = triangulate_cameras(cams, uv, undistort=False)
-                per_action[action][label].append(mpjpe_root_relative(X, gt[n], root=store.root_joint))
-            n_frames += G
-    out = {"interval": interval, "frames": n_frames}
-    for label in ("held", "epipolar", "epipolar_half", "full"):
-        out[f"{label}_mm"] = round(float(np.mean([np.concatenate(v[label]).mean() for v in per_action.values()])), 2)
+                errors[label].append(mpjpe_root_relative(X, gt[n], root=store.root_joint))
+            actions.append(np.full(G, seq.action, dtype=object))
+    actions = np.concatenate(actions)
+    out = {"interval": interval, "frames": int(actions.size)}
+    for label in labels:       # the runner's aggregation: the mean of the per-action means
+        out[f"{label}_mm"] = round(aggregate_per_action(np.concatenate(errors[label]), actions)["avg"], 2)
     return out
 
 
