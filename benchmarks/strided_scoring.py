@@ -3,7 +3,7 @@
 For each interval, each method (sparse triangulation, weighted as by default, and fusion-only DenseWarper) is run
 on every group of the test split and at ``--eval-stride``; prints JSON with both averages, their ratio, the frames
 each scored and the seconds each took. The selection rule is :func:`dwbench.schedule.strided_groups` (about
-1/N of each clip's time, whole groups spread over it).
+1/N of each clip's frames, whole groups spread over it).
 
     .venv/bin/python benchmarks/strided_scoring.py --store runs/motion.h5 --source synthetic:sb-like [--stride 16]
         [--interval 1 --interval 6 --interval 12] [--quick]

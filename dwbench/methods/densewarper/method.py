@@ -48,10 +48,11 @@ from .groups import (GROUPINGS, Group, decode_targets, group_inputs, output_fram
 from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per_group
 
 METHOD = "densewarper"
-# The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
-#: how validation groups are chosen (:func:`dwbench.schedule.strided_groups`), recorded in the training config: a
-#: checkpoint validated by another rule (before it: every n-th group whatever the interval) is not resumed
+#: how validation groups are chosen (:func:`dwbench.schedule.strided_groups`: a share of each clip's frames, i.e.
+#: of its time), recorded in the training config: a checkpoint validated by another rule (before it: every n-th
+#: group whatever the interval) is not resumed
 VALIDATION_RULE = "time-share"
+# The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
 CPU_ARCH = {"channels": 16, "blocks": 2, "offset_stride": 4}
 OFFICIAL_ARCH = {"channels": 128, "blocks": 20, "offset_stride": 1}
 
