@@ -89,8 +89,9 @@ def main() -> None:
                     losses[name].append(loss.item())
                     key = name if name == "ref" else ("new_first_epoch" if epoch == 0 else "new_cached")
                     times[key].append(dt)
-        profile = _profile(new_task, new, opt["new"], bs) if args.profile else None
         param_diff = max((p - q).abs().max().item() for p, q in zip(ref.parameters(), new.parameters()))
+        # after the comparison: the profiled steps move the new model on
+        profile = _profile(new_task, new, opt["new"], bs) if args.profile else None
         med = {k: statistics.median(v) for k, v in times.items()}
         print(json.dumps({
             "benchmark": "train_step", "threads": args.threads, "batch": bs, "interval": args.interval,
