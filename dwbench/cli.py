@@ -176,7 +176,8 @@ def run_cmd(store, method, input_, interval, window, source, split, eval_stride,
                    eval_stride=eval_stride, seed=seed, score_at=score_at, jitter_ms=jitter_ms, drop=drop)
     m = run(store, method, out=out, spec=spec, options=method_options(option, fill=fill, checkpoint=checkpoint),
             progress=not quiet, device=device)
-    click.echo(f"{m['label']} ({m['input_type']}, interval {m['interval']}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
+    regime = f"window {m['window']}" if m.get("window") else f"interval {m['interval']}"
+    click.echo(f"{m['label']} ({m['input_type']}, {regime}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
                f"avg over {len(m['mpjpe_mm']['per_action'])} actions, {m['n_frames']} frames -> {out}")
 
 

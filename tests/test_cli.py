@@ -37,6 +37,11 @@ def test_run_quiet_draws_no_progress_bar(tmp_path):
                                  "--out", str(tmp_path / "r"), "--quiet"])
     assert r.exit_code == 0, r.output
     assert r.output.count("\n") == 1 and "MPJPE" in r.output     # the one summary line, nothing else
+    assert "(Sparse, interval 1)" in r.output
+    r = CliRunner().invoke(cli, ["run", "--store", str(store), "--method", "triangulate", "--input", "sparse",
+                                 "--window", "6", "--out", str(tmp_path / "w"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "(Sparse, window 6)" in r.output                      # a non-uniform run says its window
 
 
 def test_every_command_that_draws_a_bar_takes_quiet():
