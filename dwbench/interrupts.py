@@ -46,6 +46,35 @@ def deferred():
         raise KeyboardInterrupt
 
 
+class Interrupted(Exception):
+    """SIGINT or SIGTERM arrived inside :func:`abortable` (it stays pending for the enclosing :func:`deferred`)."""
+
+
+def _abort(signum, frame) -> None:
+    _record(signum, frame)
+    raise Interrupted
+
+
+@contextlib.contextmanager
+def abortable():
+    """Inside :func:`deferred`, for work that may be dropped and redone later (a training's validation, which
+    took minutes at interval 12): a signal that arrives in the block, or arrived before it, raises
+    :class:`Interrupted` at once instead of waiting for the block to end. The signal stays pending, so the
+    caller's checkpoint-and-stop path still runs; should the exception land where Python swallows it (a
+    finaliser), the block runs to its end and the stop happens after it, as without this block."""
+    if _pending:
+        raise Interrupted
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _abort) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def pending() -> bool:
     """Whether SIGINT or SIGTERM arrived inside :func:`deferred` and was not yet raised (for a caller that
     must save its state before it stops: a training's checkpoint)."""

@@ -156,6 +156,7 @@ class _Session:
         if cfg.max_steps is not None:
             self.total = min(self.total, cfg.max_steps)
         self.step, self.log, self.timing, self.elapsed, self.extended = 0, [], [], 0.0, []
+        self.validation_due = False  # a signal stopped the validation of the last logged step: redo on resume
 
     def resume(self) -> None:
         """Load ``checkpoint.pt`` if there is one: same task config, same training options (or a larger budget,
@@ -172,6 +173,7 @@ class _Session:
         self.optim.load_state_dict(ck["optimizer"])
         self.step, self.log = ck["step"], ck["log"]
         self.timing, self.elapsed = ck.get("timing", []), ck.get("elapsed_s", 0.0)
+        self.validation_due = bool(ck.get("validation_due", False))
 
     def write_logs(self) -> None:
         _write_lines(self.out / LOG, self.log)
@@ -181,14 +183,22 @@ class _Session:
         _atomic_save({"method": self.task.method, "config": self.task_cfg, "train_config": self.cfg.to_dict(),
                       "state_dict": _cpu_state(self.model), "optimizer": to_device(self.optim.state_dict(), "cpu"),
                       "step": self.step, "log": self.log, "timing": self.timing, "elapsed_s": self.elapsed,
-                      "extended": self.extended}, self.out / CHECKPOINT)
+                      "extended": self.extended, "validation_due": self.validation_due}, self.out / CHECKPOINT)
         self.write_logs()
 
     def validate(self) -> dict:
-        """The task's validation metrics, and the training seconds they were reached in."""
+        """The task's validation metrics, and the training seconds they were reached in. A SIGINT/SIGTERM
+        stops a validation at once (:func:`interrupts.abortable`): it returns ``{}`` and sets
+        ``validation_due``, and the resumed training validates that step before its next one, so its log is
+        the uninterrupted one."""
         self.model.eval()
-        with torch.no_grad():
-            metrics = self.task.validate(self.model)
+        try:
+            with torch.no_grad(), interrupts.abortable():
+                metrics = self.task.validate(self.model)
+        except interrupts.Interrupted:
+            self.validation_due = True
+            return {}
+        self.validation_due = False
         self.timing.append({"step": self.step, "elapsed_s": round(self.elapsed, 3)})
         return metrics
 
@@ -224,6 +234,11 @@ class _Session:
                 "timing": self.timing, "extended": self.extended}
 
 
+def _interrupted(s: _Session, out: Path) -> DwbenchError:
+    return DwbenchError(f"interrupted at step {s.step}/{s.total}; checkpoint saved in {out} — rerun the same "
+                        f"command to resume")
+
+
 def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs: list, device: str) -> dict:
     """:func:`train` inside the output's lock: resume, step (validating and checkpointing on schedule) until the
     budget is spent or SIGINT/SIGTERM arrives (then checkpoint and stop with one line), write ``model.pt``."""
@@ -243,7 +258,16 @@ def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs:
         with interrupts.deferred(), progress_bar(not quiet, "steps", extra=bar_columns) as progress:
             bar = progress.add_task(f"train {task.method}", total=s.total, completed=s.step, loss="-")
             if cfg.val_every and s.step == 0 and not s.log:
-                s.log.append({"step": 0, **s.validate()})
+                row = {"step": 0, **s.validate()}
+                if s.validation_due:
+                    raise DwbenchError(f"interrupted before the first step; nothing saved in {out} — rerun the "
+                                       f"same command to start")
+                s.log.append(row)
+            elif s.validation_due:  # the validation a signal stopped, before anything else
+                s.log[-1].update(s.validate())
+                if s.validation_due:
+                    s.save_checkpoint()
+                    raise _interrupted(s, out)
             t_last = time.time()
             while s.step < s.total:
                 row = s.train_step()
@@ -259,8 +283,7 @@ def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs:
                 if s.step % cfg.checkpoint_every == 0 or end_of_epoch or s.step == s.total or stopping:
                     s.save_checkpoint()
                 if stopping:
-                    raise DwbenchError(f"interrupted at step {s.step}/{s.total}; checkpoint saved in {out} — "
-                                       f"rerun the same command to resume")
+                    raise _interrupted(s, out)
     finally:
         torch.use_deterministic_algorithms(prev_det)
     record = s.final_record(inputs, time.time() - t_start)

@@ -149,6 +149,45 @@ def test_val_every_logs_the_curve_from_step_zero_and_resumes_to_the_same_log(tmp
     assert (tmp_path / "run" / "train_log.jsonl").read_text() == (tmp_path / "ref" / "train_log.jsonl").read_text()
 
 
+class SignalInValidation(ToyTask):
+    """Sends itself SIGTERM in its ``at``-th validation, which would then take a minute."""
+
+    def __init__(self, at):
+        super().__init__()
+        self.at, self.n = at, 0
+
+    def validate(self, model):
+        self.n += 1
+        if self.n == self.at:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(60)  # the signal's handler raises here
+        return super().validate(model)
+
+
+def test_a_signal_stops_a_validation_at_once_and_the_resume_redoes_it(tmp_path):
+    cfg = TrainConfig(**{**CFG.to_dict(), "val_every": 5})
+    ref = train(ToyTask(), tmp_path / "ref", cfg, quiet=True)
+    t = time.time()
+    with pytest.raises(DwbenchError, match="interrupted at step 8/24.*resume"):
+        train(SignalInValidation(at=3), tmp_path / "run", cfg, quiet=True)   # validations at steps 0, 5, 8, ...
+    assert time.time() - t < 30
+    ck = torch.load(tmp_path / "run" / "checkpoint.pt", map_location="cpu", weights_only=False)
+    assert ck["step"] == 8 and ck["validation_due"] and "val_mse" not in ck["log"][-1]
+    again = train(ToyTask(), tmp_path / "run", cfg, quiet=True)
+    assert again["log"] == ref["log"]
+    assert (tmp_path / "run" / "train_log.jsonl").read_text() == (tmp_path / "ref" / "train_log.jsonl").read_text()
+    steps = [[json.loads(line)["step"] for line in (tmp_path / d / "train_timing.jsonl").read_text().splitlines()]
+             for d in ("run", "ref")]
+    assert steps[0] == steps[1]                                  # one timing row per validation, none lost
+    for k in ref["state_dict"]:
+        assert torch.equal(ref["state_dict"][k], again["state_dict"][k]), k
+    # the validation before the first step: nothing to keep, a rerun starts over
+    with pytest.raises(DwbenchError, match="before the first step"):
+        train(SignalInValidation(at=1), tmp_path / "first", cfg, quiet=True)
+    assert not (tmp_path / "first" / "checkpoint.pt").exists()
+    assert train(ToyTask(), tmp_path / "first", cfg, quiet=True)["log"] == ref["log"]
+
+
 def test_resume_with_other_options_names_them_and_a_larger_budget_extends(tmp_path):
     """Issue 14: a changed option is named; a finished training given more steps runs on from its final state,
     to the same weights as one uninterrupted run of the larger budget, and records the extension."""
