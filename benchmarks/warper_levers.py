@@ -124,7 +124,8 @@ def coords(model: DenseWarperModel, h, fused, lever: str) -> torch.Tensor:
     H, W = h.shape[-2:]
     offs = grouped_offsets(warpers, phi, H, W)
     if lever == "grouped":
-        return soft_argmax_windowed(torch.stack([warp(w, o, x[:, g]) for g, (w, o) in enumerate(zip(warpers, offs))], 1))[0]
+        maps = [warp(w, o, x[:, g]) for g, (w, o) in enumerate(zip(warpers, offs))]
+        return soft_argmax_windowed(torch.stack(maps, 1))[0]
     out = []
     dy, dx = disc_offsets(W)
     for g, (w, o) in enumerate(zip(warpers, offs)):
