@@ -120,13 +120,15 @@ def run(store_path: str | os.PathLike, method: str | Method, *, out: str | os.Pa
 
 
 def _checkpoint_files(options: dict) -> list[Path]:
-    """The trained model files a run reads (options ``checkpoint``, ``mcc_checkpoint``, ...: a training folder or
-    its ``model.pt``), hashed into the run's provenance."""
+    """The trained model files a run reads (options ``checkpoint``, ``mcc_checkpoint``, ...: a file, or a training
+    folder's ``model.pt`` or, stopped early, ``checkpoint.pt``: :func:`dwbench.train.model_file`), hashed into the
+    run's provenance."""
+    from .train import model_file
+
     files = []
     for key, value in sorted(options.items()):
         if key.endswith("checkpoint") and value:
-            p = Path(str(value))
-            p = p / "model.pt" if p.is_dir() else p
+            p = model_file(str(value))
             if p.is_file():
                 files.append(p)
     return files

@@ -85,14 +85,21 @@ def check_compatible(saved: dict, expected: dict, path: Path) -> None:
         raise DwbenchError(f"checkpoint was trained for something else ({what})", path)
 
 
+def model_file(path: str | os.PathLike) -> Path:
+    """The file a ``--checkpoint`` names: the file itself, or in a training folder its final ``model.pt``, else
+    (a training stopped before its end) its ``checkpoint.pt``."""
+    path = Path(path)
+    if path.is_dir():
+        return path / FINAL if (path / FINAL).exists() else path / CHECKPOINT
+    return path
+
+
 def load_model_file(path: str | os.PathLike, method: str) -> dict:
-    """Load a final ``model.pt`` (or a ``checkpoint.pt``) and check it belongs to ``method``.
+    """Load a final ``model.pt`` (or a ``checkpoint.pt``; :func:`model_file`) and check it belongs to ``method``.
 
     Returns the dict with ``method``, ``config``, ``state_dict``, ``provenance``.
     """
-    path = Path(path)
-    if path.is_dir():
-        path = path / FINAL if (path / FINAL).exists() else path / CHECKPOINT
+    path = model_file(path)
     if not path.exists():
         raise DwbenchError("checkpoint not found", path)
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -122,6 +123,15 @@ def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):
     from dwbench.provenance import file_hash
     assert saved["provenance"]["inputs"][str(trained)] == file_hash(trained)
     assert saved["train_dir"] == str(trained.parent.resolve())
+    # a training stopped before its end: the folder holds only checkpoint.pt, which the run reads and records
+    stopped = tmp_path / "stopped"
+    stopped.mkdir()
+    shutil.copy(trained, stopped / "checkpoint.pt")
+    run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "s", eval_stride=64,
+        options={"checkpoint": str(stopped)})
+    saved = json.loads((tmp_path / "s" / "metrics.json").read_text())
+    assert saved["provenance"]["inputs"][str(stopped / "checkpoint.pt")] == file_hash(trained)
+    assert saved["train_dir"] == str(stopped.resolve())
     f = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "f", eval_stride=8,
             options={"ablation": "fusion"})
     assert f["ablation"] == "fusion" and f["model"]["params"] == 0
