@@ -51,13 +51,6 @@ def _conv(x, convs, weights=None):
     return F.conv2d(x, w, padding=convs[0].padding, dilation=convs[0].dilation, groups=len(convs))
 
 
-def _offset_weight(w: Warper, i: int, H: int, W: int) -> torch.Tensor:
-    """Branch i's offset weight emitting normalised (x, y) grid offsets, as :meth:`Warper.forward` permutes it."""
-    conv, J = w.offset_convs[i], w.n_joints
-    scale = conv.weight.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)]).view(1, 1, 2, 1, 1, 1)
-    return (conv.weight.view(J, 9, 2, *conv.weight.shape[1:]).flip(2) * scale).view_as(conv.weight)
-
-
 def grouped_offsets(warpers: list[Warper], phi: torch.Tensor, H: int, W: int) -> list[list[torch.Tensor]]:
     """phi (B, G, J, H, W) -> offsets[g][i] (B, 18J, h, w), every layer of the G modes as one grouped conv."""
     B, G, J = phi.shape[:3]
@@ -73,26 +66,14 @@ def grouped_offsets(warpers: list[Warper], phi: torch.Tensor, H: int, W: int) ->
         f = F.avg_pool2d(f, warpers[0].offset_stride, ceil_mode=True)
     per_branch = []
     for i in range(len(warpers[0].offset_convs)):
-        o = _conv(f, [w.offset_convs[i] for w in warpers], [_offset_weight(w, i, H, W) for w in warpers])
+        o = _conv(f, [w.offset_convs[i] for w in warpers], [w.offset_weight(i, H, W) for w in warpers])
         per_branch.append(o.view(B, G, -1, *o.shape[-2:]).unbind(1))
     return [list(m) for m in zip(*per_branch)]
 
 
-def warp(w: Warper, offsets: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-    """The fast Warper's sampling and (J, 9J) matmuls from given offsets (its forward after the convs)."""
-    B, J, H, W = x.shape
-    out = 0
-    for i, (o, wd) in enumerate(zip(offsets, w.deform_weight)):
-        grid = w.grid(o.reshape(B * J, 9, 2, *o.shape[-2:]), i, H, W)
-        smp = F.grid_sample(x.reshape(B * J, 1, H, W), grid, mode="bilinear", padding_mode="zeros",
-                            align_corners=True)
-        out = out + torch.bmm((wd / len(offsets)).reshape(1, J, 9 * J).expand(B, -1, -1), smp.view(B, 9 * J, H * W))
-    return out.view(B, J, H, W)
-
-
 # -- lever 2: the backward at the soft-argmax windows only ----------------------------------------------------
 def warp_windows(w: Warper, offsets, x, py, px) -> torch.Tensor:
-    """``warp(w, offsets, x)[b, j]`` at pixels ``(py, px)[b, j]`` (B, J, K) only -> (B, J, K)."""
+    """``w.warp(offsets, x)[b, j]`` at pixels ``(py, px)[b, j]`` (B, J, K) only -> (B, J, K)."""
     B, J, H, W = x.shape
     K, D = py.shape[-1], len(offsets)
     P = J * K
@@ -124,13 +105,13 @@ def coords(model: DenseWarperModel, h, fused, lever: str) -> torch.Tensor:
     H, W = h.shape[-2:]
     offs = grouped_offsets(warpers, phi, H, W)
     if lever == "grouped":
-        maps = [warp(w, o, x[:, g]) for g, (w, o) in enumerate(zip(warpers, offs))]
+        maps = [w.warp(o, x[:, g]) for g, (w, o) in enumerate(zip(warpers, offs))]
         return soft_argmax_windowed(torch.stack(maps, 1))[0]
     out = []
     dy, dx = disc_offsets(W)
     for g, (w, o) in enumerate(zip(warpers, offs)):
         with torch.no_grad():
-            full = warp(w, [t.detach() for t in o], x[:, g])
+            full = w.warp([t.detach() for t in o], x[:, g])
         maxval, arg = full.flatten(-2).max(-1)
         py, px = (arg // W)[..., None] + dy, (arg % W)[..., None] + dx
         inside = (py >= 0) & (py < H) & (px >= 0) & (px < W)

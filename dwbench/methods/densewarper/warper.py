@@ -190,28 +190,43 @@ class Warper(WarperParams):
             self._rep_cache[key] = base.expand(N, 9, H, W, 2).reshape(N * 9 * H, 2 * W)
         return torch.addmm(self._rep_cache[key], t.reshape(N * 9 * H, 2 * w), KwT).view(N, 9 * H, W, 2)
 
-    def forward(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """Φ (B, J, H, W) fused − own, x (B, J, H, W) own heatmap -> warped heatmap (B, J, H, W)."""
-        self._check(phi, x)
-        B, J, H, W = x.shape
-        D = len(self.dilations)
+    def offset_weight(self, i: int, H: int, W: int) -> torch.Tensor:
+        """Branch ``i``'s offset-conv weight (18J, C, 3, 3) permuted and scaled so that the conv emits, per joint
+        and tap, normalised ``(x, y)`` grid offsets for a (H, W) heatmap: the official channel j*18 + 2k + c
+        (c: 0 = dy, 1 = dx) becomes j*18 + 2k + c' (c': 0 = x, 1 = y) in ``grid_sample``'s units."""
+        conv, J = self.offset_convs[i], self.n_joints
+        scale = conv.weight.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)]).view(1, 1, 2, 1, 1, 1)
+        return (conv.weight.view(J, 9, 2, *conv.weight.shape[1:]).flip(2) * scale).view_as(conv.weight)
+
+    def offsets(self, phi: torch.Tensor) -> list[torch.Tensor]:
+        """Φ (B, J, H, W) -> per branch the normalised ``(x, y)`` tap offsets (B, 18J, h, w) at the pooled
+        resolution (h, w) = (H, W) / ``offset_stride``."""
+        H, W = phi.shape[-2:]
         f = self.pooled_features(phi)
-        h, w = f.shape[-2:]
-        # official channel j*18 + 2k + c (c: 0 = dy, 1 = dx) -> j*18 + 2k + c' (c': 0 = x, 1 = y), scaled to
-        # grid_sample's normalised units
-        scale = x.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)]).view(1, 1, 2, 1, 1, 1)
+        return [F.conv2d(f, self.offset_weight(i, H, W), padding=conv.padding, dilation=conv.dilation)
+                for i, conv in enumerate(self.offset_convs)]
+
+    def warp(self, offsets: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        """The deformable warp of own heatmap x (B, J, H, W) by per-branch ``offsets`` (B, 18J, h, w)
+        (:meth:`offsets`) -> (B, J, H, W): one ``grid_sample`` per branch for all joints and taps, then one
+        (J, 9J) matmul per branch with the branch mean folded into the weights."""
+        B, J, H, W = x.shape
+        D = len(offsets)
         src = x.reshape(B * J, 1, H, W)
         out = None
-        for i, (conv, wd) in enumerate(zip(self.offset_convs, self.deform_weight)):
-            wo = (conv.weight.view(J, 9, 2, *conv.weight.shape[1:]).flip(2) * scale).view_as(conv.weight)
-            o = F.conv2d(f, wo, padding=conv.padding, dilation=conv.dilation)           # (B, J*9*2, h, w)
-            grid = self.grid(o.view(B * J, 9, 2, h, w), i, H, W)
+        for i, (o, wd) in enumerate(zip(offsets, self.deform_weight)):
+            grid = self.grid(o.reshape(B * J, 9, 2, *o.shape[-2:]), i, H, W)
             smp = F.grid_sample(src, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
             # (B*J, 1, 9*H, W) = (B, J_in*9, H*W); bmm on the expanded weight (a broadcast matmul copied smp
             # twice in its backward)
             y = torch.bmm((wd / D).reshape(1, J, J * 9).expand(B, -1, -1), smp.view(B, J * 9, H * W))
             out = y if out is None else out + y
         return out.view(B, J, H, W)
+
+    def forward(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Φ (B, J, H, W) fused − own, x (B, J, H, W) own heatmap -> warped heatmap (B, J, H, W)."""
+        self._check(phi, x)
+        return self.warp(self.offsets(phi), x)
 
 
 class WarperStrided(WarperParams):
