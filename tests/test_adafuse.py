@@ -216,6 +216,38 @@ def test_sparse_checkpoint_with_mse_loss_serves_sparse_input(store, tmp_path):
         get_method("adafuse", checkpoint=str(out)).predict(seq, "gt", make_schedule("interleaved", 40, 4, interval=3))
 
 
+def test_a_nonuniform_window_needs_a_model_trained_on_it(store, tmp_path):
+    """A uniform sparse model does not silently serve a non-uniform schedule (its interval is 1 too), and a
+    window-trained one serves only its window; the training's items come from the non-uniform schedule."""
+    s = open_store(store)
+    seq = s.sequence(s.sequence_names(split="test")[0])
+    common = {"input": "sparse", "frame_stride": 16, "val_frames": 2, "width": "4,4,4,4"}
+    task = make_train_task("adafuse", str(store), window=6, seed=3, **common)
+    assert task.config()["window"] == 6 and task.config()["seed"] == 3
+    sched = task._schedule(s.sequence(task.names[0]))
+    assert sched.kind == "nonuniform" and sched.window == 6
+    # each item's view frames are the latest captures of that non-uniform schedule
+    rows = task.items[task.items[:, 0] == 0]
+    assert np.array_equal(rows[:, 2:], latest_capture_frames(sched, rows[:, 1]))
+    assert "window" not in make_train_task("adafuse", str(store), **common).config()  # uniform: as before
+    uniform = tmp_path / "uniform"
+    train_method("adafuse", str(store), uniform, quiet=True, max_steps=1, batch_size=4, seed=0, options=common)
+    window6 = tmp_path / "w6"
+    train_method("adafuse", str(store), window6, quiet=True, max_steps=1, batch_size=4, seed=0,
+                 options={**common, "window": 6})
+    nonuniform = make_schedule("nonuniform", 40, 4, window=6)
+    with pytest.raises(DwbenchError, match="window"):
+        get_method("adafuse", checkpoint=str(uniform)).predict(seq, "gt", nonuniform)
+    with pytest.raises(DwbenchError, match="window"):
+        get_method("adafuse", checkpoint=str(window6)).predict(seq, "gt", make_schedule("nonuniform", 40, 4,
+                                                                                       window=8))
+    with pytest.raises(DwbenchError, match="window"):
+        get_method("adafuse", checkpoint=str(window6)).predict(seq, "gt", make_schedule("interleaved", 40, 4))
+    assert np.isfinite(get_method("adafuse", checkpoint=str(window6)).predict(seq, "gt", nonuniform)).all()
+    with pytest.raises(DwbenchError, match="window"):
+        make_train_task("adafuse", str(store), input="full", window=6)
+
+
 def test_heatmaps_are_required(tmp_path):
     path = make_store(tmp_path / "noheat.h5", n_train=1, n_test=1, n_frames=40, heatmaps=False)
     with pytest.raises(DwbenchError, match="heatmaps"):

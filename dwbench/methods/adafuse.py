@@ -23,7 +23,8 @@ Training (:func:`train_task`): only the weight net is trained (the heatmaps come
 fixed). Loss ``mse`` (default, the DenseWarper paper's settings table: MSE between the fused heatmaps and Gaussian
 targets at the projected ground truth) or ``smooth2d`` (the official code: Barron's robust loss on the fused
 soft-argmax 2D vs the projected ground truth, heatmap px). A checkpoint records the regime it was trained for
-(``full`` also serves ``sync``; ``sparse`` its interval) and the architecture; another one is refused.
+(``full`` also serves ``sync``; ``sparse`` its interval, or its non-uniform window with training option
+``window``) and the architecture; another one is refused.
 """
 
 from __future__ import annotations
@@ -157,10 +158,11 @@ def build_net(config: dict) -> ViewWeightNet:
 
 def trained_regime(schedule) -> dict:
     """What a checkpoint must have been trained for to serve ``schedule``: synchronous (``full``) for full and
-    sync schedules, the same interleaved interval for sparse ones."""
+    sync schedules, the same interleaved interval (or non-uniform window) for sparse ones."""
     if schedule.kind in ("full", "sync"):
         return {"train_input": "full"}
-    return {"train_input": "sparse", "interval": int(schedule.interval)}
+    return {"train_input": "sparse", "interval": int(schedule.interval),
+            "window": None if schedule.window is None else int(schedule.window)}
 
 
 @register(METHOD)
@@ -181,6 +183,9 @@ class AdaFuse(Method):
         "input": Option("full", "full (synchronous; also serves sync) or sparse (interleaved)",
                         choices=("full", "sparse", "sync")),
         "interval": Option(1, "frames between capture slots (sparse)", minimum=1),
+        "window": Option(None, "sparse, non-uniform: captures land at random in windows of this many frames",
+                         type=int, minimum=2),
+        "seed": Option(0, "seed of a non-uniform schedule", minimum=0),
         "width": Option("cpu", "network width: cpu, official or conv,feat,dist,mlp"),
         "loss": Option("mse", "training loss", choices=("mse", "smooth2d")),
         "confidence": Option("own", "which view's confidence the weight net reads", choices=("own", "other")),
@@ -204,7 +209,8 @@ class AdaFuse(Method):
         blob = load_model_file(path, METHOD)
         expected = {**trained_regime(schedule), "n_views": schedule.n_views,
                     "heatmap_size": seq.heatmap_size(source)}
-        check_compatible(blob["config"], expected, path)
+        # checkpoints written before the window option were all trained on uniform schedules
+        check_compatible({"window": None, **blob["config"]}, expected, path)
         net = build_net(blob["config"])
         try:
             net.load_state_dict(blob["state_dict"])
@@ -278,6 +284,8 @@ class AdaFuseTrainTask:
         source: the 2D source (its heatmaps are fused).
         input: ``full`` (synchronous, also serves ``sync``) or ``sparse`` (interleaved, replicated heatmaps).
         interval: K of the sparse regime.
+        window, seed: the non-uniform sparse regime instead (captures at random frames of windows of ``window``
+            frames, :class:`dwbench.run_spec.RunSpec`'s ``seed``); a model trained on it serves only that window.
         width: ``cpu`` (default), ``official`` or ``conv,heatmap_feature,dist,mlp1[,mlp2...]``.
         loss: ``mse`` (heatmaps, default) or ``smooth2d`` (soft-argmax 2D, the official code's).
         confidence: ``own`` (faithful: view's own maxv repeated) or ``other`` (the other view's maxv).
@@ -289,12 +297,13 @@ class AdaFuseTrainTask:
 
     method = METHOD
 
-    def __init__(self, store, *, source: str = "gt", input: str = "full", interval: int = 1, width: str = "cpu",
-                 loss: str = "mse", confidence: str = "own", frame_stride: int = 100, val_frames: int = 64,
-                 cache_mb: float = 1024.0, **unknown):
+    def __init__(self, store, *, source: str = "gt", input: str = "full", interval: int = 1, window=None, seed=0,
+                 width: str = "cpu", loss: str = "mse", confidence: str = "own", frame_stride: int = 100,
+                 val_frames: int = 64, cache_mb: float = 1024.0, **unknown):
         if unknown:
             raise DwbenchError(f"{METHOD} training has no option {sorted(unknown)[0]!r} (accepted: source, input, "
-                               f"interval, width, loss, confidence, frame_stride, val_frames, cache_mb)")
+                               f"interval, window, seed, width, loss, confidence, frame_stride, val_frames, "
+                               f"cache_mb)")
         if input == "sync":
             input = "full"  # the keyframes of the sync regime are synchronous captures
         if input not in ("full", "sparse"):
@@ -306,6 +315,11 @@ class AdaFuseTrainTask:
         interval, frame_stride, val_frames = int(interval), int(frame_stride), int(val_frames)
         if min(interval, frame_stride, val_frames) < 1:
             raise DwbenchError(f"{METHOD}: interval, frame_stride and val_frames must be >= 1")
+        if window is not None and input != "sparse":
+            raise DwbenchError(f"{METHOD}: window applies to --input sparse only, not {input!r}")
+        # the non-uniform regime's spec is checked by RunSpec (window >= 2, seed >= 0)
+        self.spec = RunSpec(input=input, interval=interval if input == "sparse" else 1,
+                            window=None if window is None else int(window), seed=int(seed))
         self.store = open_store(store)
         self.source, self.input, self.loss_kind = source, input, loss
         names = self.store.sequence_names(split="train")
@@ -320,6 +334,8 @@ class AdaFuseTrainTask:
                         "n_joints": len(self.store.joint_names), "heatmap_size": first.heatmap_size(source),
                         "widths": parse_widths(width).to_dict(), "loss": loss, "confidence": confidence,
                         "frame_stride": frame_stride, "store": str(self.store.path)}
+        if window is not None:  # only then: configs of uniform trainings stay those of earlier versions (resume)
+            self._config.update(window=self.spec.window, seed=self.spec.seed)
         self.items = np.concatenate([self._items(i, self.store.sequence(n), frame_stride)
                                      for i, n in enumerate(names)])
         self.names = names
@@ -332,8 +348,7 @@ class AdaFuseTrainTask:
         self._cache_items = int(cache_mb / max(item_mb, 1e-6))
 
     def _schedule(self, seq):
-        return RunSpec(input=self.input, interval=self._config["interval"]).schedule(seq.n_frames, seq.n_views,
-                                                                                     seq.fps)
+        return self.spec.schedule(seq.n_frames, seq.n_views, seq.fps)
 
     def _items(self, seq_index: int, seq, stride: int) -> np.ndarray:
         """Rows ``[sequence, output frame, view frames (V)]``."""
