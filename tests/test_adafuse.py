@@ -248,6 +248,20 @@ def test_a_nonuniform_window_needs_a_model_trained_on_it(store, tmp_path):
         make_train_task("adafuse", str(store), input="full", window=6)
 
 
+def test_validation_is_root_relative_like_the_runs(store, monkeypatch):
+    """val_mpjpe_mm is metrics.json's (root-relative) MPJPE: a prediction off by a pure translation scores 0 there
+    and the translation's length as val_abs_mpjpe_mm."""
+    import dwbench.methods.adafuse as ada
+
+    task = make_train_task("adafuse", str(store), frame_stride=16, val_frames=4, width="4,4,4,4")
+    s = open_store(store)
+    gts = iter([np.asarray(s.sequence(name).gt3d, dtype=np.float64)[frames] for name, frames, _ in task.val])
+    monkeypatch.setattr(ada, "triangulate_fused", lambda x, fused: next(gts) + np.array([30.0, -40.0, 0.0]))
+    m = task.validate(task.build_model().eval())
+    assert m["val_mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert m["val_abs_mpjpe_mm"] == pytest.approx(50.0)
+
+
 def test_heatmaps_are_required(tmp_path):
     path = make_store(tmp_path / "noheat.h5", n_train=1, n_test=1, n_frames=40, heatmaps=False)
     with pytest.raises(DwbenchError, match="heatmaps"):

@@ -41,6 +41,7 @@ from ..errors import DwbenchError
 from ..geometry.camera import apply_affine, invert_affine, project, undistort_points
 from ..geometry.epipolar import fundamental_from_cameras
 from ..geometry.triangulation import triangulate_cameras
+from ..metrics import mpjpe_root_relative
 from ..run_spec import RunSpec
 from ..train import check_compatible, load_model_file
 from . import register
@@ -291,7 +292,8 @@ class AdaFuseTrainTask:
         confidence: ``own`` (faithful: view's own maxv repeated) or ``other`` (the other view's maxv).
         frame_stride: every n-th output frame of the training sequences is an item (default 100: the epipolar
             warps of one 4-view frame cost ~0.2 s on 2 cores and are recomputed for items beyond ``cache_mb``).
-        val_frames: frames of the ``test`` split (``train`` if none) for the per-epoch validation MPJPE.
+        val_frames: frames of the ``test`` split (``train`` if none) for the per-epoch validation MPJPE
+            (root-relative mm, ``val_mpjpe_mm``; the absolute one as ``val_abs_mpjpe_mm``).
         cache_mb: keep the weight-independent inputs of items in memory up to this size.
     """
 
@@ -418,14 +420,18 @@ class AdaFuseTrainTask:
             self._val_inputs = [FrameInputs(self.store.sequence(name), self.source,
                                             latest_capture_frames(sched, frames), self._config["confidence"])
                                 for name, frames, sched in self.val]
-        errs = []
+        rel, absolute = [], []
         for (name, frames, _), x in zip(self.val, self._val_inputs):
             seq = self.store.sequence(name)
             fused, _ = fused_heatmaps(model, x)
-            pred = triangulate_fused(x, fused)
+            pred = fill_invalid(triangulate_fused(x, fused))
             gt = np.asarray(seq.gt3d, dtype=np.float64)[frames]
-            errs.append(np.linalg.norm(fill_invalid(pred) - gt, axis=-1).mean(-1))
-        return {"val_mpjpe_mm": float(np.nanmean(np.concatenate(errs)))}
+            rel.append(mpjpe_root_relative(pred, gt, root=self.store.root_joint))
+            absolute.append(np.linalg.norm(pred - gt, axis=-1).mean(-1))
+        # root-relative, as metrics.json's MPJPE and densewarper's validation; logs written before this was so
+        # hold the absolute error under val_mpjpe_mm (CHANGELOG)
+        return {"val_mpjpe_mm": float(np.nanmean(np.concatenate(rel))),
+                "val_abs_mpjpe_mm": float(np.nanmean(np.concatenate(absolute)))}
 
 
 def _stack_inputs(xs: list[FrameInputs]) -> FrameInputs:
