@@ -298,6 +298,41 @@ def test_write_plots(runs, tmp_path):
             assert p.read_bytes()[:5] == b"%PDF-"
 
 
+def test_validation_curves_of_several_trainings(tmp_path):
+    """The training log is found through the checkpoint a run read when metrics.json has no train_dir, and the
+    validation curves of two trainings share one figure as their change from the first validation."""
+    from dwbench.report import plots
+    from dwbench.report.tables import load_run
+
+    def log(values):
+        return "".join(json.dumps({"step": 10 * i, "loss": 1.0, "val_mpjpe_mm": v}) + "\n"
+                       for i, v in enumerate(values))
+
+    (tmp_path / "train_a").mkdir()
+    (tmp_path / "train_a" / "train_log.jsonl").write_text(log([40.0, 39.0, 38.0]))
+    (tmp_path / "train_b").mkdir()
+    (tmp_path / "train_b" / "train_log.jsonl").write_text(log([20.0, 20.5]))
+    a = make_run(tmp_path, "a", "DenseWarper", "Sparse", "sb", 40.0, interval=6,
+                 model={"options": {"checkpoint": str(tmp_path / "train_a")}})               # a folder
+    b = make_run(tmp_path, "b", "Adafuse", "Full", "sb", 20.0,
+                 model={"options": {"checkpoint": str(tmp_path / "train_b" / "checkpoint.pt")}})  # a file in it
+    assert plots.train_log_path(load_run(a)) == tmp_path / "train_a" / "train_log.jsonl"
+    assert plots.train_log_path(load_run(b)) == tmp_path / "train_b" / "train_log.jsonl"
+    seen = {}
+    original = plots._line_plot
+    plots._line_plot = lambda series, *args: seen.update(series) or original(series, *args)
+    try:
+        files = write_plots([a, b], tmp_path / "figs")
+    finally:
+        plots._line_plot = original
+    assert {"validation_curves.png", "validation_curves.pdf", "train_a.png", "train_b.png"} <= {p.name for p in files}
+    curves = {k.split(":")[0]: v for k, v in seen.items() if k.endswith(" mm")}
+    assert curves == {"DenseWarper Sparse k=6 [SimpleBaseline]": [(0, 0.0), (10, -2.5), (20, -5.0)],
+                      "Adafuse Full [SimpleBaseline]": [(0, 0.0), (10, 2.5)]}, seen
+    assert any(k.endswith("40.00 -> 38.00 mm") for k in seen)
+    assert not any(p.name.startswith("validation_curves") for p in write_plots([a], tmp_path / "one"))
+
+
 def test_error_over_time_plot(tmp_path):
     h5py = pytest.importorskip("h5py")
     d = make_run(tmp_path, "run", "DenseWarper", "Sparse", "sb", 22.0)

@@ -2,7 +2,8 @@
 
 - per-action grouped bars across runs (``per_action_<metric>``);
 - error vs frame interval (ms) and vs non-uniform window, when runs vary them;
-- training curves of runs with ``train_log.jsonl`` (in the run folder or metrics.json ``train_dir``);
+- training curves of runs with ``train_log.jsonl`` (in the run folder, metrics.json's ``train_dir`` or the
+  folder of the checkpoint the run read), and the validation curves of all of them in one figure;
 - :func:`plot_error_over_time`: per-output error of one sequence over time with the capture schedule below;
 - :func:`plot_skeleton`: a 3D pose (ground truth and prediction) and its projection into every view.
 """
@@ -153,18 +154,24 @@ def plot_vs_window(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Pa
 
 
 def train_log_path(run: Run) -> Path | None:
-    """``train_log.jsonl`` of a run folder, or of the training folder metrics.json names (``train_dir``)."""
+    """``train_log.jsonl`` of a run folder, else of the training folder metrics.json names (``train_dir``), else
+    of the folder of the checkpoint the run read (``model.options.checkpoint``: a training folder or a file in
+    one; runs written before ``train_dir`` was recorded for a stopped training name only that). A relative path
+    is tried against the run folder, then the current directory."""
     candidates = [run.path / "train_log.jsonl"]
-    if run.get("train_dir"):
-        td = Path(run.get("train_dir"))
+    model = run.get("model")
+    ckpt = model.get("options", {}).get("checkpoint") if isinstance(model, dict) else None
+    folders = [Path(run.get("train_dir"))] if run.get("train_dir") else []
+    if isinstance(ckpt, str) and ckpt:
+        folders.append(Path(ckpt) if Path(ckpt).suffix != ".pt" else Path(ckpt).parent)
+    for td in folders:
         candidates.append(td / "train_log.jsonl" if td.is_absolute() else run.path / td / "train_log.jsonl")
         candidates.append(td / "train_log.jsonl")
     return next((p for p in candidates if p.is_file()), None)
 
 
-def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
-    """Loss (log scale) against step and, where logged, validation MPJPE (mm) on a second axis."""
-    plt = _plt()
+def read_train_log(log: Path) -> list[dict]:
+    """The rows of a ``train_log.jsonl``; a line that is not JSON is refused with its number."""
     rows = []
     for n, line in enumerate(Path(log).read_text().splitlines(), 1):
         if line.strip():
@@ -172,8 +179,33 @@ def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
                 rows.append(json.loads(line))
             except json.JSONDecodeError:
                 raise DwbenchError(f"line {n} is not JSON", log) from None
+    return rows
+
+
+def _validation(rows: list[dict]) -> list[tuple[float, float]]:
+    return [(r["step"], r["val_mpjpe_mm"]) for r in rows if "step" in r and r.get("val_mpjpe_mm") is not None]
+
+
+def plot_validation_curves(curves: dict[str, list[tuple[float, float]]], out: Path) -> list[Path]:
+    """The validation curves of several trainings in one figure, each as its change (%) from its first
+    validation, so that curves tens of mm apart share one axis and a flat one reads as flat; the legend gives
+    each curve's first and last value (mm). ``curves``: label -> [(step, validation MPJPE mm)]."""
+    series = {}
+    for name, pts in curves.items():
+        pts = sorted(pts)
+        first, last = pts[0][1], pts[-1][1]
+        label = f"{name}: {first:.2f} -> {last:.2f} mm"
+        series[label] = [(step, 100.0 * (v - first) / max(abs(first), 1e-9)) for step, v in pts]
+    return _line_plot(series, "step", "validation MPJPE, change from the first validation (%)",
+                      "validation curves", out)
+
+
+def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
+    """Loss (log scale) against step and, where logged, validation MPJPE (mm) on a second axis."""
+    plt = _plt()
+    rows = read_train_log(log)
     loss = [(r["step"], r["loss"]) for r in rows if "step" in r and r.get("loss") is not None]
-    val = [(r["step"], r["val_mpjpe_mm"]) for r in rows if "step" in r and r.get("val_mpjpe_mm") is not None]
+    val = _validation(rows)
     if not loss and not val:
         raise DwbenchError("no line with `step` and `loss`", log)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
@@ -355,8 +387,9 @@ def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, 
     """Every figure the runs support into ``out_dir``; returns the files written (PNG and PDF each).
 
     Per-action bars always; error vs interval when the runs hold two or more intervals; error vs window when a
-    run has a non-uniform window; a training curve per run with a training log; error over time of the first
-    sequence of each run with ``predictions.h5``. ``progress``: a bar over the figures (seconds each).
+    run has a non-uniform window; a training curve per run with a training log, and their validation curves in
+    one figure when two or more have one; error over time of the first sequence of each run with
+    ``predictions.h5``. ``progress``: a bar over the figures (seconds each).
     """
     from ..console import progress_bar
 
@@ -374,13 +407,18 @@ def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, 
         bar.advance(task)
         # a run folder's own name, except a sweep's (all called `run`): what the run is
         names = [_figure_name(r) if r.path.name == "run" else r.name.replace(os.sep, "_") for r in runs]
-        for r, safe in zip(runs, names):
+        curves = {}
+        for r, label, safe in zip(runs, _unique_run_labels(runs), names):
             if names.count(safe) > 1:  # two runs that the slug does not tell apart: add their cell folder
                 safe += "_" + r.path.parent.name
             log = train_log_path(r)
             if log is not None:
                 files += plot_training_curve(log, out_dir / f"train_{safe}", title=f"training: {r.label}")
+                if len(val := _validation(read_train_log(log))) >= 2:
+                    curves[label] = val
             if (r.path / "predictions.h5").is_file():
                 files += plot_error_over_time(r.path, out_dir / f"error_over_time_{safe}")
             bar.advance(task)
+        if len(curves) >= 2:
+            files += plot_validation_curves(curves, out_dir / "validation_curves")
     return files
