@@ -38,19 +38,20 @@ def demo_config(store: str | Path) -> tuple[dict, dict, list[str]]:
     return recipe, config, notes
 
 
-def _write_tables(recipe: dict, plan_cells: dict[str, list[Path]], out: Path, echo: Callable[[str], None]) -> list:
-    """``table_<kind>.{tex,md,csv}`` of each table of the recipe (its finished cells); the Markdown is echoed."""
-    from .report import build_table, render
+def _write_tables(recipe: dict, built: dict, out: Path, echo: Callable[[str], None]) -> list:
+    """``table_<kind>.{tex,md,csv}`` of each table of the recipe, in its first metric: the tables the sweep's
+    report built (``built``: :func:`dwbench.sweep.write_report`'s ``{title: Table or reason}``); the Markdown
+    is echoed, a table that was not built is one line."""
+    from .report import render
+    from .reproduce import table_title
 
     written = []
     for t in recipe["tables"]:
-        dirs = plan_cells.get(t["name"], [])
-        if not dirs:
+        table = built.get(table_title(t, (t.get("metrics") or ["mpjpe"])[0]))
+        if table is None or table == "no finished cell for this table":
             continue
-        try:
-            table = build_table(dirs, kind=t["name"], metric=(t.get("metrics") or ["mpjpe"])[0], paper=True)
-        except DwbenchError as e:
-            echo(f"  {t['name']} table: {e}")
+        if isinstance(table, str):
+            echo(f"  {t['name']} table: {table}")
             continue
         for fmt, ext in (("latex", "tex"), ("markdown", "md"), ("csv", "csv")):
             path = out / f"table_{t['name']}.{ext}"
@@ -96,8 +97,7 @@ def run_demo(out: str | Path = "demo_out", *, max_frames: int | None = 200, quie
                        tables=report_tables(recipe), notes=notes, echo=echo)
     done = [c for c in result["plan"].cells if is_done(c)]
     echo("[3/3] report ...")
-    by_table = {t["name"]: [metrics_path(c).parent for c in done if t["name"] in c.tables] for t in recipe["tables"]}
-    written = _write_tables(recipe, by_table, out, echo)
+    written = _write_tables(recipe, result["tables"], out, echo)
     plots = write_plots([metrics_path(c).parent for c in done], out / "figures")
     runs = {}
     for c in done:

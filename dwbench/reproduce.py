@@ -115,11 +115,16 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
     return config, sorted(set(notes))
 
 
+def table_title(table: dict, metric: str) -> str:
+    """The report's title of a recipe table in ``metric``."""
+    return f"{table['name']} ({metric})"
+
+
 def report_tables(recipe: dict) -> Callable[[Plan], list]:
     """``tables`` hook of :func:`dwbench.sweep.run_sweep`: each table of the recipe, for each of its metrics, over
     the cells its grids produced."""
     def tables(plan: Plan) -> list:
-        return [(f"{t['name']} ({metric})", t["name"], metric, [c for c in plan.cells if t["name"] in c.tables])
+        return [(table_title(t, metric), t["name"], metric, [c for c in plan.cells if t["name"] in c.tables])
                 for t in recipe["tables"] for metric in t.get("metrics", ["mpjpe"])]
     return tables
 

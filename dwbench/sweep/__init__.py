@@ -72,8 +72,9 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
             :func:`default_tables`); tables_of: see :func:`plan_sweep`; notes: extra lines for the report.
 
     Returns:
-        ``{"out", "index", "report", "counts": {status: n}, "failed": [log paths], "notes", "plan"}`` (``plan``:
-        the :class:`Plan` that ran, whose cells are the job folders).
+        ``{"out", "index", "report", "counts": {status: n}, "failed": [log paths], "notes", "plan", "tables"}``
+        (``plan``: the :class:`Plan` that ran, whose cells are the job folders; ``tables``: the report's
+        ``{title: dwbench.report.Table, or the reason it was not built}``).
     """
     path = None
     if not isinstance(config, dict):
@@ -106,7 +107,7 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
         ex.close()
     index = write_index(plan, state, executor)
     chosen = tables(plan) if tables else default_tables(plan.cells)
-    report = write_report(plan, chosen, paper=paper, notes=notes)
+    report, built = write_report(plan, chosen, paper=paper, notes=notes)
     counts: dict[str, int] = {}
     for c in plan.cells:
         s = state[c.hash]["status"]
@@ -114,4 +115,4 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
     failed = [str(j.log) for j in [*plan.trains.values(), *plan.cells]
               if state.get(j.hash, {}).get("status") == "failed"]
     return {"out": str(plan.out), "index": str(index), "report": [str(p) for p in report], "counts": counts,
-            "failed": failed, "notes": plan.notes, "plan": plan}
+            "failed": failed, "notes": plan.notes, "plan": plan, "tables": built}

@@ -78,10 +78,11 @@ def _cell_of(run: str, dirs: list[str]) -> str:
 
 
 def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], *, paper: bool = False,
-                 notes: Iterable[str] = ()) -> list[Path]:
+                 notes: Iterable[str] = ()) -> tuple[list[Path], dict]:
     """``OUT/report.md``, ``report.tex`` and ``report.csv`` (tidy, with a ``table`` column) of the finished
     cells, one table per (title, kind, metric, cells); a table no finished cell fits is listed with the
-    reason."""
+    reason. Returns the three paths and ``{title: Table, or the reason it was not built}`` (the demo renders
+    the same tables into its own files)."""
     import csv
     import io
 
@@ -93,16 +94,19 @@ def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=["table", *TIDY_COLUMNS], lineterminator="\n", extrasaction="ignore")
     w.writeheader()
+    built: dict = {}
     for title, kind, metric, cells in tables:
         dirs = [str(metrics_path(c).parent) for c in cells if is_done(c)]
         md += [f"## {title}", ""]
         if not dirs:
             md += ["_no finished cell for this table_", ""]
+            built[title] = "no finished cell for this table"
             continue
         try:
-            table = build_table(dirs, kind, metric, paper)
+            table = built[title] = build_table(dirs, kind, metric, paper)
         except DwbenchError as e:
             md += [f"_not built: {e}_", ""]
+            built[title] = f"not built: {e}"
             continue
         md += [render(table, "markdown"), ""]
         tex += [f"% {title}", render(table, "latex"), ""]
@@ -113,4 +117,4 @@ def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], 
     paths = [plan.out / "report.md", plan.out / "report.tex", plan.out / "report.csv"]
     for p, text in zip(paths, ["\n".join(md), "\n".join(tex), buf.getvalue()]):
         p.write_text(text)
-    return paths
+    return paths, built
