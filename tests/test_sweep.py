@@ -163,6 +163,23 @@ def test_missing_ray_is_a_clear_error(monkeypatch):
         import_ray()
 
 
+def test_ray_executor_starts_its_own_ray_without_an_address(monkeypatch):
+    """Without --address the sweep starts a Ray of its own even where one already runs on the machine (joining it
+    would make Ray refuse num_cpus); with an address it joins that cluster."""
+    from types import SimpleNamespace
+
+    from dwbench.sweep.executors import RayExecutor
+
+    calls = []
+    fake = SimpleNamespace(is_initialized=lambda: False, init=lambda **kw: calls.append(kw),
+                           cluster_resources=lambda: {"CPU": 8}, remote=lambda f: f)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    assert RayExecutor(2).capacity == 2
+    assert calls[-1]["address"] == "local" and calls[-1]["num_cpus"] == 2
+    assert RayExecutor(2, address="10.0.0.1:6379").capacity == 8
+    assert calls[-1]["address"] == "10.0.0.1:6379" and "num_cpus" not in calls[-1]
+
+
 def test_ray_executor_gives_identical_metrics(local_sweep, store, tmp_path):
     pytest.importorskip("ray")
     d, out_local, _ = local_sweep

@@ -57,7 +57,9 @@ class RayExecutor:
             if address:
                 ray.init(address=address, include_dashboard=False, log_to_driver=False)
             else:
-                ray.init(address=None, include_dashboard=False, num_cpus=capacity, log_to_driver=False,
+                # "local": always a Ray of our own; address=None would join a Ray already running on this
+                # machine (another user's, or one a killed run left behind) and then refuse num_cpus
+                ray.init(address="local", include_dashboard=False, num_cpus=capacity, log_to_driver=False,
                          _node_ip_address="127.0.0.1")
         total = int(ray.cluster_resources().get("CPU", capacity))
         self.capacity = total if address else min(capacity, total)
