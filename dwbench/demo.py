@@ -40,15 +40,15 @@ def demo_config(store: str | Path) -> tuple[dict, dict, list[str]]:
 
 def _write_tables(recipe: dict, built: dict, out: Path, echo: Callable[[str], None]) -> list:
     """``table_<kind>.{tex,md,csv}`` of each table of the recipe, in its first metric: the tables the sweep's
-    report built (``built``: :func:`dwbench.sweep.write_report`'s ``{title: Table or reason}``); the Markdown
-    is echoed, a table that was not built is one line."""
+    report built (``built``: :func:`dwbench.sweep.write_report`'s ``{title: Table or why not built}``, none
+    for a table without a finished cell); the Markdown is echoed, a table that was not built is one line."""
     from .report import render
     from .reproduce import table_title
 
     written = []
     for t in recipe["tables"]:
         table = built.get(table_title(t, (t.get("metrics") or ["mpjpe"])[0]))
-        if table is None or table == "no finished cell for this table":
+        if table is None:
             continue
         if isinstance(table, str):
             echo(f"  {t['name']} table: {table}")

@@ -332,7 +332,7 @@ class AdaFuseTrainTask:
             raise DwbenchError(f"{METHOD} fuses heatmaps: source {source!r} has none; prepare the store with "
                                f"--heatmaps params or dense", self.store.path)
         self._config = {"method": METHOD, "source": source, "train_input": input,
-                        "interval": interval if input == "sparse" else 1, "n_views": self.store.n_views,
+                        "interval": self.spec.interval, "n_views": self.store.n_views,
                         "n_joints": len(self.store.joint_names), "heatmap_size": first.heatmap_size(source),
                         "widths": parse_widths(width).to_dict(), "loss": loss, "confidence": confidence,
                         "frame_stride": frame_stride, "store": str(self.store.path)}

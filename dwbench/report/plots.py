@@ -202,8 +202,12 @@ def plot_validation_curves(curves: dict[str, list[tuple[float, float]]], out: Pa
 
 def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
     """Loss (log scale) against step and, where logged, validation MPJPE (mm) on a second axis."""
+    return _plot_training_rows(read_train_log(log), log, out, title)
+
+
+def _plot_training_rows(rows: list[dict], log: Path, out: Path, title: str) -> list[Path]:
+    """:func:`plot_training_curve` of the rows read from ``log``."""
     plt = _plt()
-    rows = read_train_log(log)
     loss = [(r["step"], r["loss"]) for r in rows if "step" in r and r.get("loss") is not None]
     val = _validation(rows)
     if not loss and not val:
@@ -413,8 +417,9 @@ def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, 
                 safe += "_" + r.path.parent.name
             log = train_log_path(r)
             if log is not None:
-                files += plot_training_curve(log, out_dir / f"train_{safe}", title=f"training: {r.label}")
-                if len(val := _validation(read_train_log(log))) >= 2:
+                rows = read_train_log(log)  # read once for both figures
+                files += _plot_training_rows(rows, log, out_dir / f"train_{safe}", f"training: {r.label}")
+                if len(val := _validation(rows)) >= 2:
                     curves[label] = val
             if (r.path / "predictions.h5").is_file():
                 files += plot_error_over_time(r.path, out_dir / f"error_over_time_{safe}")

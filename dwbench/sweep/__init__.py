@@ -74,7 +74,7 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
     Returns:
         ``{"out", "index", "report", "counts": {status: n}, "failed": [log paths], "notes", "plan", "tables"}``
         (``plan``: the :class:`Plan` that ran, whose cells are the job folders; ``tables``: the report's
-        ``{title: dwbench.report.Table, or the reason it was not built}``).
+        ``{title: dwbench.report.Table, or why it was not built}`` of the tables with a finished cell).
     """
     path = None
     if not isinstance(config, dict):

@@ -81,8 +81,8 @@ def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], 
                  notes: Iterable[str] = ()) -> tuple[list[Path], dict]:
     """``OUT/report.md``, ``report.tex`` and ``report.csv`` (tidy, with a ``table`` column) of the finished
     cells, one table per (title, kind, metric, cells); a table no finished cell fits is listed with the
-    reason. Returns the three paths and ``{title: Table, or the reason it was not built}`` (the demo renders
-    the same tables into its own files)."""
+    reason. Returns the three paths and ``{title: Table, or why it was not built}`` for every table with a
+    finished cell (the demo renders the same tables into its own files)."""
     import csv
     import io
 
@@ -100,7 +100,6 @@ def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], 
         md += [f"## {title}", ""]
         if not dirs:
             md += ["_no finished cell for this table_", ""]
-            built[title] = "no finished cell for this table"
             continue
         try:
             table = built[title] = build_table(dirs, kind, metric, paper)
