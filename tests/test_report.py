@@ -174,7 +174,7 @@ def test_interval_nonuniform_ablation_efficiency_3dhp(tmp_path):
          make_run(tmp_path, "k6", "DenseWarper", "Sparse", "sb", 40.0, interval=6),
          make_run(tmp_path, "x6", "DenseWarper", "Sparse", "sb", 27.0, window=6),
          make_run(tmp_path, "none", "DenseWarper", "Sparse", "sb", 36.0, ablation="none",
-                  model={"params": 2e6, "flops_per_group": 3e9, "latency_ms": 12.5}),
+                  model={"params": 2_000_000, "flops_per_group": 3_000_000_000, "latency_ms": 12.5}),
          make_run(tmp_path, "fusion", "DenseWarper", "Sparse", "sb", 31.0, ablation="fusion")]
     t = build_table(r, "interval", "mpjpe", paper=True)
     assert [c.header for c in t.columns[2:]] == ["1 (20 ms)", "6 (120 ms)", "12 (240 ms)"]
@@ -478,9 +478,14 @@ def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, monkeypatch):
     ("label", ["a", "b"], "field 'label' must be text"),
     ("interval", "six", "field 'interval' must be a whole number"),
     ("mpjpe_mm", [1, 2], "field 'mpjpe_mm' must be an object"),
-    ("mpjpe_mm", {"avg": "x", "per_action": {}, "all": 1.0}, "field mpjpe_mm.avg must be a number"),
-    ("mpjpe_mm", {"avg": 1.0, "per_action": {"Walking": "slow"}, "all": 1.0}, "per_action must map actions"),
+    ("mpjpe_mm", {"avg": "x", "per_action": {}, "all": 1.0}, "field 'mpjpe_mm.avg' must be a number"),
+    ("mpjpe_mm", {"avg": 1.0, "per_action": {"Walking": "slow"}, "all": 1.0},
+     "field 'mpjpe_mm.per_action.Walking' must be a number"),
+    ("mpjve_mm", {"avg": 1.0, "per_action": [], "all": 1.0}, "field 'mpjve_mm.per_action' must be an object"),
     ("model", "big", "field 'model' must be an object"),
+    ("model", {"params": 1.5}, "field 'model.params' must be a whole number"),
+    ("per_sequence_mpjpe_mm", {"S9/Walking": "x"}, "field 'per_sequence_mpjpe_mm.S9/Walking' must be a number"),
+    ("window", 2.5, "field 'window' must be a whole number"),
 ])
 def test_damaged_metrics_json_is_refused_naming_the_field(tmp_path, field, value, says):
     d = make_run(tmp_path, "r", "Triangulate", "Sparse", "gt", 30.0)

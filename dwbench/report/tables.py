@@ -22,10 +22,12 @@ import json
 import os
 import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 from ..data.specs import action_short, actions, load_yaml
 from ..errors import DwbenchError
+from ..geometry.camera import data_specs_dir
 
 TABLE_KINDS = ("per-action", "interval", "nonuniform", "ablation", "efficiency", "3dhp")
 
@@ -111,39 +113,53 @@ def load_run(run_dir: str | os.PathLike) -> Run:
     return Run(path=f.parent, name=f.parent.name, metrics=metrics)
 
 
-_TEXT_FIELDS = ("method", "label", "input", "input_type", "source", "dataset", "split")
-_NUMBER = (int, float)
+#: JSON Schema type -> how an error line names it
+_TYPE_WORDS = {"string": "text", "integer": "a whole number", "number": "a number", "object": "an object",
+               "array": "a list", "boolean": "true or false", "null": "null"}
+
+
+def _is_type(v, t: str) -> bool:
+    if t == "integer":
+        return isinstance(v, int) and not isinstance(v, bool)
+    if t == "number":
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    return isinstance(v, {"string": str, "object": dict, "array": list, "boolean": bool, "null": type(None)}[t])
+
+
+@lru_cache(maxsize=1)
+def _metrics_schema() -> dict:
+    return json.loads((data_specs_dir() / "metrics.schema.json").read_text())
 
 
 def _check_metrics(m: dict, f: Path) -> None:
-    """The fields the report reads have the types data_specs/metrics.schema.json gives them (a hand-edited or
-    foreign metrics.json fails here with the field named, not with a TypeError deep in a table)."""
-    def bad(field: str, want: str):
-        raise DwbenchError(f"metrics.json field {field!r} must be {want}, got {m.get(field)!r:.80}", f)
-
-    for k in _TEXT_FIELDS:
-        if k in m and m[k] is not None and not isinstance(m[k], str):
-            bad(k, "text")
-    for k in ("interval", "window", "eval_stride", "n_frames"):
-        if k in m and m[k] is not None and (isinstance(m[k], bool) or not isinstance(m[k], int)):
-            bad(k, "a whole number")
-    if "interval_ms" in m and m["interval_ms"] is not None and not isinstance(m["interval_ms"], _NUMBER):
-        bad("interval_ms", "a number")
+    """Every field present has the JSON type data_specs/metrics.schema.json gives it, nested objects included
+    (a hand-edited or foreign metrics.json fails here with the field named, not with a TypeError deep in a
+    table). Only types are checked, read from the schema itself; null is accepted anywhere (a value an older
+    run did not record: the tables show "–"), and missing fields are the tables' business."""
+    schema = _metrics_schema()
     for k, v in m.items():
-        if not (k.endswith("_mm") or k in ("pck150", "auc")) or k == "per_sequence_mpjpe_mm" or v is None:
-            continue
-        if not isinstance(v, dict):
-            bad(k, "an object with avg, per_action, all")
-        for sub in ("avg", "all"):
-            if sub in v and v[sub] is not None and (isinstance(v[sub], bool) or not isinstance(v[sub], _NUMBER)):
-                raise DwbenchError(f"metrics.json field {k}.{sub} must be a number, got {v[sub]!r:.80}", f)
-        pa = v.get("per_action", {})
-        if not isinstance(pa, dict) or not all(isinstance(x, _NUMBER) and not isinstance(x, bool)
-                                               for x in pa.values()):
-            raise DwbenchError(f"metrics.json field {k}.per_action must map actions to numbers", f)
-    for k in ("model", "schedule"):
-        if k in m and m[k] is not None and not isinstance(m[k], dict):
-            bad(k, "an object")
+        if k in schema["properties"]:
+            _check_value(v, schema["properties"][k], schema, k, f)
+
+
+def _check_value(v, sub: dict, schema: dict, where: str, f: Path) -> None:
+    if v is None:
+        return
+    if "oneOf" in sub:  # "X or null" (null is accepted above)
+        alternatives = [a for a in sub["oneOf"] if a.get("type") != "null"]
+        sub = alternatives[0] if len(alternatives) == 1 else {}
+    if "$ref" in sub:  # only local refs: "#/$defs/NAME"
+        sub = schema["$defs"][sub["$ref"].rsplit("/", 1)[-1]]
+    types = sub.get("type", [])
+    types = [types] if isinstance(types, str) else types
+    if types and not any(_is_type(v, t) for t in types):
+        want = " or ".join(_TYPE_WORDS[t] for t in types if t != "null")
+        raise DwbenchError(f"metrics.json field {where!r} must be {want}, got {v!r:.80}", f)
+    if isinstance(v, dict):
+        for k, x in v.items():
+            child = sub.get("properties", {}).get(k, sub.get("additionalProperties"))
+            if isinstance(child, dict):
+                _check_value(x, child, schema, f"{where}.{k}", f)
 
 
 def load_runs(run_dirs) -> list[Run]:
