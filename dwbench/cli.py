@@ -12,7 +12,7 @@ import sys
 import click
 
 from .device import DEVICES
-from .errors import DwbenchError
+from .errors import DwbenchError, exit_with
 from .run_spec import INPUTS, SCORE_AT, RunSpec
 
 
@@ -25,14 +25,10 @@ class _Group(click.Group):
         try:
             with sigterm_as_interrupt():  # a job runner's SIGTERM stops a command like Ctrl-C, nothing left behind
                 return super().invoke(ctx)
-        except DwbenchError as e:
-            if ctx.obj and ctx.obj.get("verbose"):
+        except (DwbenchError, KeyboardInterrupt) as e:
+            if isinstance(e, DwbenchError) and ctx.obj and ctx.obj.get("verbose"):
                 raise
-            click.echo(f"dwbench: error: {e}", err=True)
-            sys.exit(2)
-        except KeyboardInterrupt:
-            click.echo("dwbench: interrupted; rerun the same command to resume where it stopped", err=True)
-            sys.exit(130)
+            exit_with(e)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -573,11 +569,9 @@ def main(argv: list[str] | None = None) -> None:
         click.echo("dwbench: aborted", err=True)
         sys.exit(130)
     except click.ClickException as e:
-        click.echo(f"dwbench: error: {e.format_message()}", err=True)
-        sys.exit(2)
+        exit_with(DwbenchError(e.format_message()))
     except (OSError, ValueError) as e:  # unreadable/unwritable paths that slipped past the checks
-        click.echo(f"dwbench: error: {e}", err=True)
-        sys.exit(2)
+        exit_with(DwbenchError(str(e)))
     sys.exit(rv if isinstance(rv, int) else 0)
 
 

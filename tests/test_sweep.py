@@ -130,6 +130,8 @@ def test_failed_cell_does_not_stop_others_and_retry(store, tmp_path):
     assert r["counts"] == {"done": 1, "failed": 1}
     log = Path(r["failed"][0])
     assert log.name == "log.txt" and (log.parent / "FAILED").exists() and "no_such_source" in log.read_text()
+    errors = [ln for ln in log.read_text().splitlines() if ln.startswith("dwbench: error:")]
+    assert len(errors) == 1 and "no_such_source" in errors[0] and "Traceback" not in log.read_text()
     t_log = log.stat().st_mtime_ns
     r2 = run_sweep(cfg, out, progress=False, echo=lambda s: None)
     assert r2["counts"] == {"cached": 1, "failed": 1} and log.stat().st_mtime_ns == t_log

@@ -6,15 +6,11 @@ bug keeps its traceback there.
 
 import sys
 
-from ..errors import DwbenchError
+from ..errors import DwbenchError, exit_with
 from .jobs import worker
 
 try:
     rc = worker(sys.argv[1])
-except DwbenchError as e:
-    print(f"dwbench: error: {e}", file=sys.stderr)
-    rc = 2
-except KeyboardInterrupt:
-    print("dwbench: interrupted; rerun the sweep to resume where it stopped", file=sys.stderr)
-    rc = 130
+except (DwbenchError, KeyboardInterrupt) as e:
+    exit_with(e, rerun="the sweep")
 sys.exit(rc)
