@@ -452,6 +452,7 @@ def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, monkeypatch):
                                                                      if s % 20 == 0 else {})})
                     for s in range(0, 100, 5))
     (runs[0] / "train_log.jsonl").write_text(log + "\n")
+    (runs[1] / "train_log.jsonl").write_text(log + "\n")
     files = write_plots(runs, tmp_path / "figs")
     w, _ = _png_size(next(p for p in files if p.name == "per_action_mpjpe.png"))
     assert w <= 2000, w
@@ -472,6 +473,9 @@ def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, monkeypatch):
     assert any(ax.get_legend() is not None for ax in train.axes), "the training curve has a legend"
     val_ax = train.axes[1]
     assert val_ax.yaxis.get_offset_text().get_text() == "", "offset notation on the validation axis"
+    # the title says which regime the model was trained for, not only the method
+    assert train.axes[0].get_title() == "training: Method0 Sparse [SimpleBaseline]"
+    assert figs["train_r1"].axes[0].get_title() == "training: Method1 Full k=6 [GT]"
 
 
 @pytest.mark.parametrize("field, value, says", [

@@ -418,7 +418,7 @@ def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, 
             log = train_log_path(r)
             if log is not None:
                 rows = read_train_log(log)  # read once for both figures
-                files += _plot_training_rows(rows, log, out_dir / f"train_{safe}", f"training: {r.label}")
+                files += _plot_training_rows(rows, log, out_dir / f"train_{safe}", f"training: {label}")
                 if len(val := _validation(rows)) >= 2:
                     curves[label] = val
             if (r.path / "predictions.h5").is_file():
