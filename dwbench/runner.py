@@ -123,7 +123,7 @@ def _checkpoint_files(options: dict) -> list[Path]:
     """The trained model files a run reads (options ``checkpoint``, ``mcc_checkpoint``, ...: a file, or a training
     folder's ``model.pt`` or, stopped early, ``checkpoint.pt``: :func:`dwbench.train.model_file`), hashed into the
     run's provenance."""
-    from .train import model_file
+    from .train_config import model_file
 
     files = []
     for key, value in sorted(options.items()):

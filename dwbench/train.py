@@ -29,13 +29,8 @@ from .device import device_for, to_device
 from .errors import DwbenchError
 from .outputs import output_lock
 from .provenance import provenance
-from .train_config import TrainConfig, lr_at  # noqa: F401  (part of this module's API)
-
-CHECKPOINT = "checkpoint.pt"
-FINAL = "model.pt"
-LOG = "train_log.jsonl"
-# wall-clock seconds of training at each validation: kept apart from the log, which must be identical across runs
-TIMING = "train_timing.jsonl"
+from .train_config import (CHECKPOINT, FINAL, LOG, TIMING, TrainConfig, lr_at,  # noqa: F401  (this module's API)
+                           model_file)
 
 
 class TrainTask(Protocol):
@@ -83,15 +78,6 @@ def check_compatible(saved: dict, expected: dict, path: Path) -> None:
     if diffs or missing:
         what = "; ".join(diffs + [f"{k}: not in checkpoint" for k in missing])
         raise DwbenchError(f"checkpoint was trained for something else ({what})", path)
-
-
-def model_file(path: str | os.PathLike) -> Path:
-    """The file a ``--checkpoint`` names: the file itself, or in a training folder its final ``model.pt``, else
-    (a training stopped before its end) its ``checkpoint.pt``."""
-    path = Path(path)
-    if path.is_dir():
-        return path / FINAL if (path / FINAL).exists() else path / CHECKPOINT
-    return path
 
 
 def load_model_file(path: str | os.PathLike, method: str) -> dict:

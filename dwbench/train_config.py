@@ -6,7 +6,16 @@ checkpoint's ``train_config`` all derive from :class:`TrainConfig`'s fields.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+#: the files of a training folder
+CHECKPOINT = "checkpoint.pt"
+FINAL = "model.pt"
+LOG = "train_log.jsonl"
+# wall-clock seconds of training at each validation: kept apart from the log, which must be identical across runs
+TIMING = "train_timing.jsonl"
 
 
 @dataclass
@@ -51,6 +60,22 @@ def lr_at(cfg: TrainConfig, epoch: int) -> float:
     """Learning rate in (0-based) ``epoch``: ``lr * gamma ** (number of milestones <= epoch)``."""
     return cfg.lr * cfg.lr_gamma ** sum(1 for m in cfg.lr_milestones if epoch >= m)
 
+
+
+def model_file(path: str | os.PathLike) -> Path:
+    """The file a ``--checkpoint`` names: the file itself, or in a training folder its final ``model.pt``, else
+    (a training stopped before its end) its ``checkpoint.pt``."""
+    path = Path(path)
+    if path.is_dir():
+        return path / FINAL if (path / FINAL).exists() else path / CHECKPOINT
+    return path
+
+
+def training_folder(path: str | os.PathLike) -> Path:
+    """The training folder a ``--checkpoint`` names: the path itself, or the folder of a ``.pt`` file in it (that
+    file may be gone: a stopped training's ``checkpoint.pt`` read by a run, the training since finished)."""
+    path = Path(path)
+    return path.parent if path.suffix == ".pt" and not path.is_dir() else path
 
 
 #: the names of the training fields (a sweep's ``train:`` keys that are not task options)

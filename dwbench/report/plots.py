@@ -158,16 +158,13 @@ def train_log_path(run: Run) -> Path | None:
     of the folder of the checkpoint the run read (``model.options.checkpoint``: a training folder or a file in
     one; runs written before ``train_dir`` was recorded for a stopped training name only that). A relative path
     is tried against the run folder, then the current directory."""
-    candidates = [run.path / "train_log.jsonl"]
+    from ..train_config import LOG, training_folder
+
     model = run.get("model")
     ckpt = model.get("options", {}).get("checkpoint") if isinstance(model, dict) else None
-    folders = [Path(run.get("train_dir"))] if run.get("train_dir") else []
-    if isinstance(ckpt, str) and ckpt:
-        folders.append(Path(ckpt) if Path(ckpt).suffix != ".pt" else Path(ckpt).parent)
-    for td in folders:
-        candidates.append(td / "train_log.jsonl" if td.is_absolute() else run.path / td / "train_log.jsonl")
-        candidates.append(td / "train_log.jsonl")
-    return next((p for p in candidates if p.is_file()), None)
+    named = [training_folder(p) for p in (run.get("train_dir"), ckpt) if isinstance(p, str) and p]
+    folders = [run.path] + [f for p in named for f in ([p] if p.is_absolute() else [run.path / p, p])]
+    return next((f / LOG for f in folders if (f / LOG).is_file()), None)
 
 
 def read_train_log(log: Path) -> list[dict]:
