@@ -401,7 +401,7 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--lr", type=POSITIVE, default=None, help="Adam learning rate (method default).")
 @click.option("--seed", type=SEED, default=None, help="Random seed (default 0).")
 @click.option("--width", default=None, help="Network width (adafuse: cpu, official or conv,feat,dist,mlp...).")
-@click.option("--loss", default=None, help="Training loss (adafuse: mse or smooth2d).")
+@click.option("--loss", default=None, help="Training loss (adafuse: smooth2d, the default, or mse).")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE",
               help="Training option (repeatable); `dwbench options METHOD` lists them.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")

@@ -156,8 +156,9 @@ def _weights_on_outliers(task, model, n=8):
 def test_training_downweights_outliers_and_runs_end_to_end(store, tmp_path):
     out = tmp_path / "full"
     rec = train_method("adafuse", str(store), out, quiet=True, epochs=4, batch_size=4, lr=3e-3, seed=0,
-                       options={"source": "outlier", "loss": "smooth2d", "frame_stride": 8, "val_frames": 4})
+                       options={"source": "outlier", "frame_stride": 8, "val_frames": 4})
     assert rec["config"]["train_input"] == "full" and rec["config"]["widths"] == CPU_WIDTHS.to_dict()
+    assert rec["config"]["loss"] == "smooth2d"  # the default: the official code's loss
     assert all(np.isfinite(r["loss"]) for r in rec["log"])
     task = make_train_task("adafuse", str(store), source="outlier", loss="smooth2d", frame_stride=8)
     trained = task.build_model()
@@ -203,7 +204,7 @@ def test_sparse_checkpoint_with_mse_loss_serves_sparse_input(store, tmp_path):
     out = tmp_path / "sparse"
     rec = train_method("adafuse", str(store), out, quiet=True, max_steps=1, batch_size=4, seed=0,
                        options={"input": "sparse", "interval": 2, "frame_stride": 16, "val_frames": 2,
-                                "width": "4,4,4,4"})
+                                "width": "4,4,4,4", "loss": "mse"})
     assert rec["config"]["loss"] == "mse" and rec["config"]["interval"] == 2
     assert rec["train_config"]["lr"] == 1e-4  # the paper's AdaFuse setting
     from dwbench.runner import run

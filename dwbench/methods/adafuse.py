@@ -20,11 +20,12 @@ Input regimes:
     ``dwbench train --method interp-mcc``).
 
 Training (:func:`train_task`): only the weight net is trained (the heatmaps come from the store's source and are
-fixed). Loss ``mse`` (default, the DenseWarper paper's settings table: MSE between the fused heatmaps and Gaussian
-targets at the projected ground truth) or ``smooth2d`` (the official code: Barron's robust loss on the fused
-soft-argmax 2D vs the projected ground truth, heatmap px). A checkpoint records the regime it was trained for
-(``full`` also serves ``sync``; ``sparse`` its interval, or its non-uniform window with training option
-``window``) and the architecture; another one is refused.
+fixed). Loss ``smooth2d`` (default: the official code's only training loss, Barron's robust loss on the fused
+soft-argmax 2D vs the projected ground truth, heatmap px) or ``mse`` (the DenseWarper paper's settings table: MSE
+between the fused heatmaps and Gaussian targets at the projected ground truth; measured here, its validation MPJPE
+rises after ~100 steps while the MSE keeps falling, README "AdaFuse training"). A checkpoint records the regime
+it was trained for (``full`` also serves ``sync``; ``sparse`` its interval, or its non-uniform window with
+training option ``window``) and the architecture; another one is refused.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ from .observations import views_at_frames
 from .triangulate import fill_invalid
 
 METHOD = "adafuse"
-LOSSES = ("mse", "smooth2d")
+LOSSES = ("smooth2d", "mse")
 INTERPS = ("linear", "slerp", "mcc")
 #: Soft-argmax temperature of the official code (on heatmaps as they are, fused ones included).
 SOFTMAX_TEMPERATURE = 0.05
@@ -188,7 +189,8 @@ class AdaFuse(Method):
                          type=int, minimum=2),
         "seed": Option(0, "seed of a non-uniform schedule", minimum=0),
         "width": Option("cpu", "network width: cpu, official or conv,feat,dist,mlp"),
-        "loss": Option("mse", "training loss", choices=("mse", "smooth2d")),
+        "loss": Option("smooth2d", "training loss: smooth2d (the official code's robust 2D loss) or mse (heatmaps)",
+                       choices=LOSSES),
         "confidence": Option("own", "which view's confidence the weight net reads", choices=("own", "other")),
         "frame_stride": Option(100, "use every n-th frame of the train split", minimum=1),
         "val_frames": Option(64, "validation frames", minimum=1),
@@ -288,7 +290,7 @@ class AdaFuseTrainTask:
         window, seed: the non-uniform sparse regime instead (captures at random frames of windows of ``window``
             frames, :class:`dwbench.run_spec.RunSpec`'s ``seed``); a model trained on it serves only that window.
         width: ``cpu`` (default), ``official`` or ``conv,heatmap_feature,dist,mlp1[,mlp2...]``.
-        loss: ``mse`` (heatmaps, default) or ``smooth2d`` (soft-argmax 2D, the official code's).
+        loss: ``smooth2d`` (soft-argmax 2D, the official code's; default) or ``mse`` (heatmaps, the paper's table).
         confidence: ``own`` (faithful: view's own maxv repeated) or ``other`` (the other view's maxv).
         frame_stride: every n-th output frame of the training sequences is an item (default 100: the epipolar
             warps of one 4-view frame cost ~0.2 s on 2 cores and are recomputed for items beyond ``cache_mb``).
@@ -300,7 +302,7 @@ class AdaFuseTrainTask:
     method = METHOD
 
     def __init__(self, store, *, source: str = "gt", input: str = "full", interval: int = 1, window=None, seed=0,
-                 width: str = "cpu", loss: str = "mse", confidence: str = "own", frame_stride: int = 100,
+                 width: str = "cpu", loss: str = "smooth2d", confidence: str = "own", frame_stride: int = 100,
                  val_frames: int = 64, cache_mb: float = 1024.0, **unknown):
         if unknown:
             raise DwbenchError(f"{METHOD} training has no option {sorted(unknown)[0]!r} (accepted: source, input, "
