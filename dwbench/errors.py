@@ -30,8 +30,8 @@ def check(condition: bool, message: str, path: str | os.PathLike | None = None) 
 
 
 def exit_with(e: BaseException, rerun: str = "the same command") -> NoReturn:
-    """End the process for an expected failure, in one line on stderr: a :class:`DwbenchError` (or a message
-    string) -> ``dwbench: error: ...`` and exit status 2; a ``KeyboardInterrupt`` (Ctrl-C, or SIGTERM through
+    """End the process for an expected failure, in one line on stderr: a :class:`DwbenchError` ->
+    ``dwbench: error: ...`` and exit status 2; a ``KeyboardInterrupt`` (Ctrl-C, or SIGTERM through
     :func:`dwbench.interrupts.sigterm_as_interrupt`) -> how to resume (``rerun`` names what to rerun) and 130.
     The one place these lines are worded, for the CLI and for sweep job processes."""
     if isinstance(e, KeyboardInterrupt):

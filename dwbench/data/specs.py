@@ -5,6 +5,7 @@ One loader for every fact; the rest of the code asks these functions.
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass
 from functools import lru_cache
@@ -21,6 +22,12 @@ def load_yaml(name: str) -> dict:
     path = data_specs_dir() / name
     with open(path) as f:
         return yaml.safe_load(f)
+
+
+@lru_cache(maxsize=None)
+def load_json(name: str) -> dict:
+    """Parse the JSON file ``data_specs/<name>`` (shared: do not modify the result)."""
+    return json.loads((data_specs_dir() / name).read_text())
 
 
 @dataclass(frozen=True)

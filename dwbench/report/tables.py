@@ -22,12 +22,10 @@ import json
 import os
 import re
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
-from ..data.specs import action_short, actions, load_yaml
+from ..data.specs import action_short, actions, load_json, load_yaml
 from ..errors import DwbenchError
-from ..geometry.camera import data_specs_dir
 
 TABLE_KINDS = ("per-action", "interval", "nonuniform", "ablation", "efficiency", "3dhp")
 
@@ -126,17 +124,12 @@ def _is_type(v, t: str) -> bool:
     return isinstance(v, {"string": str, "object": dict, "array": list, "boolean": bool, "null": type(None)}[t])
 
 
-@lru_cache(maxsize=1)
-def _metrics_schema() -> dict:
-    return json.loads((data_specs_dir() / "metrics.schema.json").read_text())
-
-
 def _check_metrics(m: dict, f: Path) -> None:
     """Every field present has the JSON type data_specs/metrics.schema.json gives it, nested objects included
     (a hand-edited or foreign metrics.json fails here with the field named, not with a TypeError deep in a
     table). Only types are checked, read from the schema itself; null is accepted anywhere (a value an older
     run did not record: the tables show "–"), and missing fields are the tables' business."""
-    schema = _metrics_schema()
+    schema = load_json("metrics.schema.json")
     for k, v in m.items():
         if k in schema["properties"]:
             _check_value(v, schema["properties"][k], schema, k, f)

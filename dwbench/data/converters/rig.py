@@ -14,13 +14,13 @@ centres its root x/y bounding box below the rig centre, then checks every joint 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import DwbenchError
-from ...geometry.camera import Camera, data_specs_dir, project, world_to_camera
+from ...geometry.camera import Camera, project, world_to_camera
+from ..specs import load_json
 from .expmap import _rotation_between
 
 CAMERA_HEIGHT_MM = 1400.0
@@ -145,7 +145,7 @@ def load_rig(name_or_path: str | Path, subject: str | None = None) -> list[Camer
             raise DwbenchError("rig 'h36m' has per-subject cameras: give a subject")
         return load_h36m_cameras(subject)
     if str(name_or_path) == "3dhp":
-        doc = json.loads((data_specs_dir() / "mpi_inf_3dhp_cameras.json").read_text())
+        doc = load_json("mpi_inf_3dhp_cameras.json")
         return rotate_world([Camera.from_dict(d) for d in doc["cameras"]], Y_UP_TO_Z_UP)
     path = Path(name_or_path)
     if not path.is_file():
