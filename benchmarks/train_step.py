@@ -1,12 +1,15 @@
-"""DenseWarper training step: today's implementation against the previous one, side by side in one run.
+"""DenseWarper training step: today's implementation against the one issue 13 started from, side by side.
 
-Reference = the step as it was: :class:`WarperStrided` Warpers and every batch's heatmaps read and fused anew.
-New = :class:`Warper` (contiguous sampling grid, no layout copies) and training items cached in memory after
-their first use (``cache_mb``). Both start from the same weights (offsets and deformable weights perturbed so
-the warps are not the identity) and take the same batches, interleaved step by step so that a load spike on a
-shared machine hits both. Prints JSON: median step seconds of the reference, of the new step in its first
-epoch (the cache filling) and in later epochs (cached), their ratios, the largest inference difference of the
-two models and of their parameters after the steps (same results, to float rounding).
+Reference = the step as it was: :class:`WarperStrided` Warpers one after another, every batch's heatmaps read
+and fused anew. New = the default: :class:`Warper` with its compiled kernel (``kernel`` in the JSON says whether
+it built; the fused warp forward, the backward only where the loss has a gradient), the 12 Warpers side by side
+on the cores (``concurrent.py``), training items cached in memory after their first use (``cache_mb``). Both
+start from the same weights (offsets and deformable weights perturbed so the warps are not the identity) and
+take the same batches, interleaved step by step so that a load spike on a shared machine hits both. Prints
+JSON: median step seconds of the reference, of the new step in its first epoch (the cache filling) and in later
+epochs (cached), their ratios, the largest inference difference of the two models, the largest norm-relative
+difference of their gradients on the first batch, and of their parameters after the steps (same results, to
+float rounding).
 
     .venv/bin/python benchmarks/train_step.py [--quick] [--threads 2] [--store S --source SRC] [--interval K]
         [--compile]
@@ -43,6 +46,7 @@ def main() -> None:
     steps = 2 if args.quick else args.steps
 
     from dwbench.data.prepare import prepare_sample
+    from dwbench.methods.densewarper import kernel
     from dwbench.methods.densewarper.method import DenseWarperTask
     from dwbench.methods.densewarper.model import DenseWarperModel
 
@@ -60,6 +64,7 @@ def main() -> None:
                     conv.weight.normal_(0, 0.01)
                 w.deform_weight.add_(torch.randn_like(w.deform_weight) * 0.02)
         ref = DenseWarperModel(**{**new_task.arch, "warper_impl": "strided"})
+        ref.run_concurrently = False  # the step as it was: the Warpers one after another
         ref.load_state_dict(new.state_dict())
         bs = 4
         n = min(new_task.n_items() // bs, steps)
@@ -69,6 +74,15 @@ def main() -> None:
             b = new_task.batch(np.arange(bs))
             ref.eval(), new.eval()
             infer_diff = (ref(b[0], b[1]) - new(b[0], b[1])).abs().max().item()
+        # the gradients of one training step, before any step: the same to float rounding (norm-relative, per tensor)
+        grads = []
+        for task, model in ((ref_task, ref), (new_task, new)):
+            model.train()
+            model.zero_grad(set_to_none=True)
+            task.loss(model, task.batch(np.arange(bs))).backward()
+            grads.append([p.grad.clone() for p in model.parameters()])
+            model.zero_grad(set_to_none=True)
+        grad_diff = max(((a - b).norm() / a.norm().clamp_min(1e-20)).item() for a, b in zip(*grads))
         if args.compile:  # the same modules (parameters shared), each Warper's forward compiled
             for i, w in enumerate(new.warpers):
                 new.warpers[i] = torch.compile(w)
@@ -95,15 +109,17 @@ def main() -> None:
         med = {k: statistics.median(v) for k, v in times.items()}
         print(json.dumps({
             "benchmark": "train_step", "threads": args.threads, "batch": bs, "interval": args.interval,
-            "fusion": args.fusion, "compiled": args.compile,
+            "fusion": args.fusion, "compiled": args.compile, "kernel": kernel.status(),
             "arch": {k: new_task.arch[k] for k in ("channels", "blocks", "offset_stride")},
             "steps_per_epoch": n, "step_s_median": med,
             "ratio_first_epoch": med["ref"] / med["new_first_epoch"], "ratio_cached": med["ref"] / med["new_cached"],
-            "inference_max_abs_diff": infer_diff, "params_max_abs_diff_after_steps": param_diff,
+            "inference_max_abs_diff": infer_diff, "grad_max_rel_diff": grad_diff,
+            "params_max_abs_diff_after_steps": param_diff,
             "loss_max_abs_diff": max(abs(a - b) for a, b in zip(losses["ref"], losses["new"])),
             "profile_self_cpu_share": profile,
-            "note": "ref = WarperStrided + batches recomputed; new = Warper + items cached after first use; "
-                    "medians over interleaved steps",
+            "note": "ref = WarperStrided one after another + batches recomputed; new = Warper (kernel) side by side "
+                    "on the cores + items cached after first use; medians over interleaved steps; parameters differ "
+                    "after Adam steps by up to a few lr where a gradient is ~0 and its float rounding differs",
         }, indent=1))
 
 

@@ -13,6 +13,7 @@ from dwbench.data.prepare import prepare_sample
 from dwbench.data.store import open_store
 from dwbench.errors import DwbenchError
 from dwbench.methods import get_method, train_method
+from dwbench.methods.densewarper import kernel
 from dwbench.methods.densewarper.groups import schedule_groups
 from dwbench.runner import run
 from dwbench.schedule import make_schedule
@@ -117,6 +118,7 @@ def test_run_writes_model_cost_and_ablation(store, trained, tmp_path):
     m = run(store, "densewarper", input="sparse", interval=1, source=SB, out=tmp_path / "r", eval_stride=8,
             options={"checkpoint": str(trained)})
     assert m["model"]["params"] > 0 and m["model"]["flops_per_group"] > 0 and m["ablation"] == "full"
+    assert m["model"]["warp_kernel"] == kernel.status()  # which code warped, the compiled kernel or PyTorch's
     saved = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert saved["mpjpe_mm"]["avg"] == pytest.approx(m["mpjpe_mm"]["avg"])
     # the checkpoint is an input of the run: hashed into its provenance, its training folder recorded

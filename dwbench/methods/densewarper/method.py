@@ -45,6 +45,7 @@ from ..base import Method
 from .decode import LOSSES, loss_fn
 from .groups import (GROUPINGS, Group, decode_targets, group_inputs, output_frames_of, schedule_groups,
                      target_keypoints)
+from . import kernel
 from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per_group
 
 METHOD = "densewarper"
@@ -290,6 +291,9 @@ class DenseWarper(Method):
             d["flops_per_group"] = flops_per_group(self._model) if self.options["ablation"] == "full" else 0
             d["arch"] = self._model.config()
             d["size_mb"] = d["params"] * 4 / 2 ** 20
+            # which code warped (same warp to float rounding): the compiled kernel on the CPU where it built
+            d["warp_kernel"] = (kernel.status() if model_device(self._model).type == "cpu"
+                                else f"torch ({model_device(self._model).type})")
         if self._latency_ms:
             lat = np.asarray(self._latency_ms)
             d["latency_ms"] = float(np.median(lat))

@@ -12,6 +12,7 @@ import torch.nn as nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from ...errors import DwbenchError
+from .concurrent import run_warpers
 from .warper import DILATIONS, Warper, WarperReference, WarperStrided
 
 FUSIONS = ("paper", "official")
@@ -22,6 +23,9 @@ ABLATIONS = ("none", "fusion", "full")
 
 class DenseWarperModel(nn.Module):
     """Refines fused heatmaps into the dense (view, frame) grid.
+
+    On the CPU the Warpers of a batch run side by side on the cores (:mod:`.concurrent`); ``run_concurrently =
+    False`` runs them one after another (the training-step benchmark's reference does).
 
     Args:
         n_views: M views per group (= frame slots per group).
@@ -38,6 +42,9 @@ class DenseWarperModel(nn.Module):
             heatmap, as the official code does: ``warp(x=own, y=fused)``; its untrained output is the
             replicated heatmap).
     """
+
+    #: run the modes' Warpers side by side on the CPU's cores (same results as one after another on one thread)
+    run_concurrently = True
 
     def __init__(self, n_views: int = 4, n_joints: int = 17, heatmap_size: int = 64, channels: int = 32,
                  blocks: int = 4, lam: float = 0.5, fusion: str = "paper", offset_stride: int = 1,
@@ -96,19 +103,24 @@ class DenseWarperModel(nn.Module):
             raise DwbenchError(f"DenseWarperModel: h must be (B, {self.n_views}, {self.n_joints}, H, W) and fused "
                                f"(B, V, V, J, H, W), got {tuple(h.shape)} and {tuple(fused.shape)}")
         wanted = set(range(V)) if slots is None else {int(n) for n in slots}
-        rows = []
+        cols: dict[tuple[int, int], torch.Tensor] = {}
+        modes = []  # (v, n) whose warper runs: the whole batch goes through it in one call
         for v in range(V):
-            cols = []
             for n in range(V):
                 if n == v or self.ablation == "none" or n not in wanted:
-                    cols.append(h[:, v])
+                    cols[v, n] = h[:, v]
                 elif self.ablation == "fusion":
-                    cols.append(fused[:, v, n])
-                else:  # one mode per (v, n): the whole batch goes through its warper in one call
-                    x = fused[:, v, n] if self.warp_input == "fused" else h[:, v]
-                    cols.append(self.warpers[self.mode_index(v, n)](fused[:, v, n] - h[:, v], x))
-            rows.append(torch.stack(cols, dim=1))
-        return torch.stack(rows, dim=1)
+                    cols[v, n] = fused[:, v, n]
+                else:
+                    modes.append((v, n))
+        if modes:  # the modes' Warpers side by side on the CPU's cores (concurrent.py)
+            inputs = [(fused[:, v, n] - h[:, v], fused[:, v, n] if self.warp_input == "fused" else h[:, v])
+                      for v, n in modes]
+            warpers = [self.warpers[self.mode_index(v, n)] for v, n in modes]
+            outs = (run_warpers(warpers, inputs) if self.run_concurrently
+                    else [w(*a) for w, a in zip(warpers, inputs)])
+            cols.update(zip(modes, outs))
+        return torch.stack([torch.stack([cols[v, n] for n in range(V)], dim=1) for v in range(V)], dim=1)
 
 
 def count_params(model: nn.Module, trainable_only: bool = True) -> int:
@@ -126,13 +138,19 @@ def flops_per_group(model: DenseWarperModel) -> int:
     p = next(model.parameters())
     h = torch.zeros(1, V, J, S, S, dtype=p.dtype, device=p.device)
     fused = torch.zeros(1, V, V, J, S, S, dtype=p.dtype, device=p.device)
-    was_training, ablation = model.training, model.ablation
+    was_training, ablation, concurrently = model.training, model.ablation, model.run_concurrently
     model.eval()
     model.ablation = "full"
+    # counted on this thread, through the PyTorch code: the compiled kernel's joint mixing is the same matmul
+    model.run_concurrently = False
+    for w in model.warpers:
+        w.use_kernel = False
     try:
         with torch.no_grad(), FlopCounterMode(display=False) as counter:
             model(h, fused)
     finally:
         model.train(was_training)
-        model.ablation = ablation
+        model.ablation, model.run_concurrently = ablation, concurrently
+        for w in model.warpers:
+            del w.use_kernel
     return int(counter.get_total_flops())

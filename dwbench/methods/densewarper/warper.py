@@ -20,8 +20,9 @@ offsets predicted there with dilations ``max(1, round(d / s))`` (the same reach 
 upsampled bilinearly to the heatmap size (offsets stay in heatmap px).
 
 Implementations share one parameter set (:class:`WarperParams`): :class:`WarperReference` (per branch,
-per tap, as the official code), :class:`Warper` (per branch, all 9 taps of every joint in one
-``grid_sample`` on a contiguous grid emitted by the offset conv and two upsampling matmuls; the branch mean
+per tap, as the official code), :class:`Warper` (on the CPU in float32 the compiled kernel of :mod:`.kernel`,
+which samples and mixes all branches in one pass; elsewhere per branch, all 9 taps of every joint in one
+``grid_sample`` on a contiguous grid emitted by the offset conv and two upsampling matmuls, the branch mean
 folded into the deformable weights) and :class:`WarperStrided`, the previous fast version kept as the
 reference of the training-step benchmark. Stacking the five branches, or the 12 temporal modes, into one
 ``grid_sample`` call was measured slower on CPU: the grid of 12 modes (240 MB per branch at batch 4) no
@@ -35,6 +36,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ...errors import DwbenchError
+from . import kernel
 from .deform import deform_conv2d_reference, tap_base
 
 DILATIONS = (3, 6, 12, 18, 24)
@@ -148,11 +150,15 @@ class Warper(WarperParams):
     (J, 9J) matmul per branch with the branch mean folded into the weights.
     """
 
+    #: warp with the compiled kernel where it can (False: always the PyTorch code, e.g. to compare the two)
+    use_kernel = True
+
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._base_cache: dict = {}
         self._up_cache: dict = {}
         self._rep_cache: dict = {}
+        self._tables: dict = {}
 
     def _upsampler(self, h: int, w: int, H: int, W: int, device, dtype) -> tuple[torch.Tensor, torch.Tensor]:
         """``F.interpolate``'s bilinear weights (``align_corners=False``) as (H, h) and, for interleaved
@@ -223,9 +229,25 @@ class Warper(WarperParams):
             out = y if out is None else out + y
         return out.view(B, J, H, W)
 
+    def warp_kernel(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` through the compiled kernel (:mod:`.kernel`): the offset convs emit their official
+        ``(dy, dx)`` px offsets, which the kernel upsamples, samples and mixes in one pass."""
+        B, J, H, W = x.shape
+        f = self.pooled_features(phi)
+        h, w = f.shape[-2:]
+        off = torch.stack([conv(f) for conv in self.offset_convs]).view(len(self.dilations), B, J, 9, 2, h, w)
+        if (h, w, H, W) not in self._tables:
+            self._tables = {(h, w, H, W): kernel.upsample_tables(h, w, H, W)}
+        return kernel.deform_warp(x, off, self.deform_weight, self.dilations, self._tables[(h, w, H, W)])
+
     def forward(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """Φ (B, J, H, W) fused − own, x (B, J, H, W) own heatmap -> warped heatmap (B, J, H, W)."""
+        """Φ (B, J, H, W) fused − own, x (B, J, H, W) own heatmap -> warped heatmap (B, J, H, W).
+
+        The compiled kernel where :func:`.kernel.usable` (CPU float32, ``use_kernel``), else the PyTorch code
+        (:meth:`offsets` + :meth:`warp`): the same warp to float rounding."""
         self._check(phi, x)
+        if self.use_kernel and kernel.usable(x):
+            return self.warp_kernel(phi, x)
         return self.warp(self.offsets(phi), x)
 
 
