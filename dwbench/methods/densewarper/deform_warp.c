@@ -88,9 +88,10 @@ static void mix_row(const float *wmT, const float *S, int J, int T, int W, float
 /* one tap channel's samples along output row y: s[x] = bilinear(m, by + dy(x), x + bx + dx(x)) with (dy, dx)
  * the row-interpolated offsets ty, tx (w) upsampled along the columns. The map is zero-padded by PAD px, so
  * every corner of a clamped position is a valid read and out-of-image corners read 0: branch-free */
-static void sample_row(const float *m, int Wp, float Hf, float Wf, float by, int bx, const float *ty,
-                       const float *tx, int w, const int32_t *c0, const int32_t *c1, const float *cb0,
-                       const float *cb1, int W, float *s) {
+static void sample_row(const float *restrict m, int Wp, float Hf, float Wf, float by, int bx,
+                       const float *restrict ty, const float *restrict tx, int w, const int32_t *restrict c0,
+                       const int32_t *restrict c1, const float *restrict cb0, const float *restrict cb1, int W,
+                       float *restrict s) {
     int x = 0;
 #ifdef __AVX512F__
     /* the same arithmetic, 16 columns at a time: the column upsampling as register permutes of the (at most 16)
@@ -133,6 +134,17 @@ static void sample_row(const float *m, int Wp, float Hf, float Wf, float by, int
         }
     }
 #endif
+    if (w == W) {  /* offsets at full resolution (offset_stride 1): the upsampling is the identity */
+        for (; x < W; x++) {
+            float yy = clampf(by + ty[x], -2.0f, Hf + 1.0f);
+            float xx = clampf((float)(x + bx) + tx[x], -2.0f, Wf + 1.0f);
+            float fy = floorf(yy), fx = floorf(xx);
+            float ly = yy - fy, lx = xx - fx;
+            int i = ((int)fy + PAD) * Wp + (int)fx + PAD;
+            s[x] = (1.0f - ly) * ((1.0f - lx) * m[i] + lx * m[i + 1]) + ly * ((1.0f - lx) * m[i + Wp] + lx * m[i + Wp + 1]);
+        }
+        return;
+    }
     for (; x < W; x++) {
         float dy = cb0[x] * ty[c0[x]] + cb1[x] * ty[c1[x]];
         float dx = cb0[x] * tx[c0[x]] + cb1[x] * tx[c1[x]];
