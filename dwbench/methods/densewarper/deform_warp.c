@@ -2,8 +2,9 @@
  * every branch in one pass, so that no sampling grid or column buffer is written (dwbench/methods/densewarper/
  * kernel.py builds this file on first use and documents the contract; warper.py holds the PyTorch twin).
  *
- *   out[b, jo, y, x] = sum_d sum_ji sum_k  wt[d, ji, k, jo] * bilinear(img[b, ji], y - dil_d + (k / 3) dil_d + dy,
- *                                                                                 x - dil_d + (k % 3) dil_d + dx)
+ *   out[b, jo, y, x] = sum_t wm[jo, t] * bilinear(img[b, ji], y - dil_d + (k / 3) dil_d + dy,
+ *                                                  x - dil_d + (k % 3) dil_d + dx)
+ *   over the tap channels t = (d * J + ji) * 9 + k (branch d, input joint ji, tap k)
  *   (dy, dx) = the offsets off[d, b, ji, k, 0 / 1] (pooled h x w, px) upsampled bilinearly to (y, x):
  *              rows first, t[c] = ra0[y] off[r0[y], c] + ra1[y] off[r1[y], c], then
  *              cb0[x] t[c0[x]] + cb1[x] t[c1[x]] (the two nonzeros of F.interpolate's weights)
@@ -26,7 +27,6 @@ typedef struct {
     int B, J, H, W, h, w, D;
     const float *img;   /* (B, J, H + 2 PAD, W + 2 PAD): the map with a zero border */
     const float *off;   /* (D, B, J, 9, 2, h, w) px, (dy, dx) */
-    const float *wm;    /* (J, T) joint mixing, T = D * J * 9 tap channels t = (d * J + ji) * 9 + k */
     const int32_t *dil; /* (D) */
     const int32_t *r0, *r1; const float *ra0, *ra1; /* (H) row upsampling */
     const int32_t *c0, *c1; const float *cb0, *cb1; /* (W) column upsampling */
@@ -38,6 +38,18 @@ static inline float clampf(float v, float lo, float hi) { return v > lo ? (v < h
 
 /* zero border of the sampled map: positions are clamped to [-2, size + 1], whose corners lie within 3 px */
 #define PAD 3
+
+/* bilinear read of the zero-padded map m (row stride Wp) at image px (yy, xx): every corner of the clamped
+ * position is a valid read and out-of-image corners read 0, so it is branch-free and vectorises (gathers; GCC
+ * vectorises the calling loops only when this is inlined, hence always_inline) */
+static inline __attribute__((always_inline)) float sample_padded(const float *m, int Wp, float Hf, float Wf, float yy, float xx) {
+    yy = clampf(yy, -2.0f, Hf + 1.0f);
+    xx = clampf(xx, -2.0f, Wf + 1.0f);
+    float fy = floorf(yy), fx = floorf(xx);
+    float ly = yy - fy, lx = xx - fx;
+    int i = ((int)fy + PAD) * Wp + (int)fx + PAD;
+    return (1.0f - ly) * ((1.0f - lx) * m[i] + lx * m[i + 1]) + ly * ((1.0f - lx) * m[i + Wp] + lx * m[i + Wp + 1]);
+}
 
 /* ---------------------------------------------------------------- forward: rows (b, y) split over threads */
 
@@ -135,25 +147,13 @@ static void sample_row(const float *restrict m, int Wp, float Hf, float Wf, floa
     }
 #endif
     if (w == W) {  /* offsets at full resolution (offset_stride 1): the upsampling is the identity */
-        for (; x < W; x++) {
-            float yy = clampf(by + ty[x], -2.0f, Hf + 1.0f);
-            float xx = clampf((float)(x + bx) + tx[x], -2.0f, Wf + 1.0f);
-            float fy = floorf(yy), fx = floorf(xx);
-            float ly = yy - fy, lx = xx - fx;
-            int i = ((int)fy + PAD) * Wp + (int)fx + PAD;
-            s[x] = (1.0f - ly) * ((1.0f - lx) * m[i] + lx * m[i + 1]) + ly * ((1.0f - lx) * m[i + Wp] + lx * m[i + Wp + 1]);
-        }
+        for (; x < W; x++) s[x] = sample_padded(m, Wp, Hf, Wf, by + ty[x], (float)(x + bx) + tx[x]);
         return;
     }
     for (; x < W; x++) {
         float dy = cb0[x] * ty[c0[x]] + cb1[x] * ty[c1[x]];
         float dx = cb0[x] * tx[c0[x]] + cb1[x] * tx[c1[x]];
-        float yy = clampf(by + dy, -2.0f, Hf + 1.0f);
-        float xx = clampf((float)(x + bx) + dx, -2.0f, Wf + 1.0f);
-        float fy = floorf(yy), fx = floorf(xx);
-        float ly = yy - fy, lx = xx - fx;
-        int i = ((int)fy + PAD) * Wp + (int)fx + PAD;
-        s[x] = (1.0f - ly) * ((1.0f - lx) * m[i] + lx * m[i + 1]) + ly * ((1.0f - lx) * m[i + Wp] + lx * m[i + Wp + 1]);
+        s[x] = sample_padded(m, Wp, Hf, Wf, by + dy, (float)(x + bx) + dx);
     }
 }
 
@@ -316,11 +316,12 @@ static int clamp_threads(int threads, int n) {
     return threads < 1 ? 1 : threads;
 }
 
+/* out (B, J, H, W) of the module doc with the joint mixing wm (J, T); 0, or -1 where memory ran out */
 int dw_forward(int B, int J, int H, int W, int h, int w, int D, const float *img, const float *off,
-               const float *wm, const int32_t *dil, const int32_t *r0, const int32_t *r1, const float *ra0,
-               const float *ra1, const int32_t *c0, const int32_t *c1, const float *cb0, const float *cb1,
+               const int32_t *dil, const int32_t *r0, const int32_t *r1, const float *ra0, const float *ra1,
+               const int32_t *c0, const int32_t *c1, const float *cb0, const float *cb1, const float *wm,
                float *out, int threads) {
-    Problem p = {B, J, H, W, h, w, D, img, off, wm, dil, r0, r1, ra0, ra1, c0, c1, cb0, cb1};
+    Problem p = {B, J, H, W, h, w, D, img, off, dil, r0, r1, ra0, ra1, c0, c1, cb0, cb1};
     int n = B * H;
     threads = clamp_threads(threads, n);
     int T = D * J * 9;
@@ -336,12 +337,13 @@ int dw_forward(int B, int J, int H, int W, int h, int w, int D, const float *img
     return 0;
 }
 
+/* the samples S and the offsets' gradient g_off at the active pixels, given G (BwdJob); 0 */
 int dw_backward(int B, int J, int H, int W, int h, int w, int D, const float *img, const float *off,
-                const float *wm, const int32_t *dil, const int32_t *r0, const int32_t *r1, const float *ra0,
-                const float *ra1, const int32_t *c0, const int32_t *c1, const float *cb0, const float *cb1,
-                const int32_t *ay, const int32_t *ax, const int32_t *cnt, int A, const float *G, float *S, float *g_off,
+                const int32_t *dil, const int32_t *r0, const int32_t *r1, const float *ra0, const float *ra1,
+                const int32_t *c0, const int32_t *c1, const float *cb0, const float *cb1, const int32_t *ay,
+                const int32_t *ax, const int32_t *cnt, int A, const float *G, float *S, float *g_off,
                 int threads) {
-    Problem p = {B, J, H, W, h, w, D, img, off, wm, dil, r0, r1, ra0, ra1, c0, c1, cb0, cb1};
+    Problem p = {B, J, H, W, h, w, D, img, off, dil, r0, r1, ra0, ra1, c0, c1, cb0, cb1};
     int n = B * J;
     threads = clamp_threads(threads, n);
     BwdJob jobs[MAX_THREADS];

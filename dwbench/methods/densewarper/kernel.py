@@ -36,7 +36,7 @@ SOURCE = Path(__file__).with_name("deform_warp.c")
 FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-fno-math-errno", "-fPIC", "-shared", "-pthread")
 
 _I32, _F32 = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_float)
-_COMMON = [ctypes.c_int] * 7 + [_F32, _F32, _F32, _I32, _I32, _I32, _F32, _F32, _I32, _I32, _F32, _F32]
+_COMMON = [ctypes.c_int] * 7 + [_F32, _F32, _I32, _I32, _I32, _F32, _F32, _I32, _I32, _F32, _F32]  # _args
 
 
 def _cpu_fingerprint() -> str:
@@ -74,7 +74,7 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
         lib = ctypes.CDLL(str(lib_path))
     except (OSError, subprocess.SubprocessError) as e:
         return None, f"could not build or load {SOURCE.name} with {cc!r}: {str(e).splitlines()[0][:200]}"
-    lib.dw_forward.argtypes = _COMMON + [_F32, ctypes.c_int]
+    lib.dw_forward.argtypes = _COMMON + [_F32, _F32, ctypes.c_int]
     lib.dw_backward.argtypes = _COMMON + [_I32, _I32, _I32, ctypes.c_int, _F32, _F32, _F32, ctypes.c_int]
     lib.dw_forward.restype = lib.dw_backward.restype = ctypes.c_int
     return lib, ""
@@ -131,8 +131,9 @@ class _DeformWarp(torch.autograd.Function):
         wm = (weight / D).permute(1, 0, 2, 3, 4).reshape(J, D * J * 9).contiguous()
         dil = torch.tensor(dilations, dtype=torch.int32)
         out = torch.empty(B, J, H, W, dtype=img.dtype)
-        lib.dw_forward(B, J, H, W, h, w, D, *_args(img, offsets, wm, dil, tables), _ptr(out, _F32),
-                       torch.get_num_threads())
+        if lib.dw_forward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(wm, _F32),
+                          _ptr(out, _F32), torch.get_num_threads()) != 0:
+            raise MemoryError("deform_warp: out of memory")
         ctx.save_for_backward(img, offsets, wm, dil, *tables)
         return out
 
@@ -159,7 +160,7 @@ class _DeformWarp(torch.autograd.Function):
         S = torch.empty_like(G)
         ay, ax = (act // W).to(torch.int32).contiguous(), (act % W).to(torch.int32).contiguous()
         g_off = torch.empty_like(offsets)
-        lib.dw_backward(B, J, H, W, h, w, D, *_args(img, offsets, wm, dil, tables), _ptr(ay, _I32),
+        lib.dw_backward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(ay, _I32),
                         _ptr(ax, _I32), _ptr(cnt, _I32), A, _ptr(G, _F32), _ptr(S, _F32), _ptr(g_off, _F32),
                         torch.get_num_threads())
         g_wm = torch.matmul(g_act, S.transpose(1, 2)).sum(0)                        # (J, T)
@@ -167,9 +168,10 @@ class _DeformWarp(torch.autograd.Function):
         return None, g_off, g_weight, None, None
 
 
-def _args(img, offsets, wm, dil, tables):
+def _args(img, offsets, dil, tables):
+    """The arguments both entry points of deform_warp.c begin with, after the sizes (``_COMMON``)."""
     r0, r1, ra0, ra1, c0, c1, cb0, cb1 = tables
-    return (_ptr(img, _F32), _ptr(offsets, _F32), _ptr(wm, _F32), _ptr(dil, _I32), _ptr(r0, _I32),
+    return (_ptr(img, _F32), _ptr(offsets, _F32), _ptr(dil, _I32), _ptr(r0, _I32),
             _ptr(r1, _I32), _ptr(ra0, _F32), _ptr(ra1, _F32), _ptr(c0, _I32), _ptr(c1, _I32), _ptr(cb0, _F32),
             _ptr(cb1, _F32))
 
