@@ -1,10 +1,14 @@
-"""Epipolar fusion speed: per-pixel reference vs the binned-fan fast version, one group, real S9 cameras.
+"""Epipolar fusion speed: today's per-pair fans vs the vectorised all-pairs pass, one run, real S9 cameras.
 
-Prints JSON measured in one run: reference and fast times, the speed-up (target >= 10x at 17 joints, 64x64,
-4 views) and their max abs difference; and, for scale, a vectorised gather of every pixel's exact (unbinned)
-line, with its time and mean difference to the binned result.
+Prints JSON measured in one run, per heatmap size (64 and 96 px; 17 joints, 4 views): the per-pair
+implementation (``epipolar_max_per_pair``: one numpy fan per view pair) and the vectorised one (``epipolar_max``:
+every fan of the group in one batched pass, the line maxima as torch gathers), timed alternately so that both
+see the same machine; ms per group for one group and for a batch of groups in one call, the speed-up (target
+>= 9x, i.e. <= 2.5 ms per group at 64 px on 2 cores) and whether the outputs are identical (bit for bit).
+For scale, at 64 px: the explicit per-pixel reference (timed once) and a vectorised gather of every pixel's exact
+(unbinned) line, with its mean difference to the binned result.
 
-    .venv/bin/python benchmarks/fusion.py [--quick] [--threads 2]
+    .venv/bin/python benchmarks/fusion.py [--quick] [--threads 2] [--repeats 15] [--batch 4]
 """
 
 from __future__ import annotations
@@ -19,7 +23,10 @@ import torch
 from dwbench.geometry.camera import apply_affine, crop_affine, load_h36m_cameras, project
 from dwbench.geometry.epipolar import fundamental_from_cameras
 from dwbench.methods.densewarper.fusion import (clip_sample_indices, default_samples, epipolar_max,
-                                                epipolar_max_reference, heatmap_cameras)
+                                                epipolar_max_per_pair, epipolar_max_reference, heatmap_cameras)
+from _timing import best_ms
+
+TARGET_MS, TARGET_SPEEDUP = 2.5, 9.0
 
 
 def group(size: int, joints: int = 17, sigma: float = 2.0, seed: int = 0):
@@ -54,32 +61,61 @@ def exact_lines(h: torch.Tensor, cams) -> torch.Tensor:
     return E
 
 
+def side_by_side(fns: dict, repeats: int) -> dict:
+    """Best ms of each function, the functions called in turn ``repeats`` times (so a noisy machine slows
+    them alike)."""
+    best = {k: float("inf") for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            best[k] = min(best[k], best_ms(fn, 1))
+    return best
+
+
+def one_size(size: int, repeats: int, batch: int) -> dict:
+    groups = [group(size, seed=s) for s in range(batch)]
+    h, cams = groups[0]
+    hb, camsb = torch.stack([g[0] for g in groups]), [g[1] for g in groups]
+    E_old, E_new, E_batch = epipolar_max_per_pair(h, cams), epipolar_max(h, cams), epipolar_max(hb, camsb)
+    identical = torch.equal(E_old, E_new) and all(
+        torch.equal(epipolar_max_per_pair(*g), E_batch[b]) for b, g in enumerate(groups))
+    ms = side_by_side({"today": lambda: epipolar_max_per_pair(h, cams), "new": lambda: epipolar_max(h, cams),
+                       "new_batch": lambda: epipolar_max(hb, camsb)}, repeats)
+    return {"heatmap": size, "today_ms": ms["today"], "new_ms": ms["new"], "speedup": ms["today"] / ms["new"],
+            "batch": batch, "new_batch_ms_per_group": ms["new_batch"] / batch,
+            "speedup_batch": ms["today"] / (ms["new_batch"] / batch),
+            "identical": bool(identical), "max_abs_diff": float((E_old - E_new).abs().max()),
+            "groups_per_second": 1000.0 / ms["new"]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="24x24 heatmaps (CI smoke run)")
+    ap.add_argument("--quick", action="store_true", help="24 and 32 px heatmaps, few repeats (CI smoke run)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=None, help="alternating rounds (default 15, quick 3)")
+    ap.add_argument("--batch", type=int, default=4, help="groups per call in the batched timing")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    size = 24 if args.quick else 64
-    h, cams = group(size)
+    repeats = args.repeats or (3 if args.quick else 15)
+    sizes = (24, 32) if args.quick else (64, 96)
+    res = {"benchmark": "fusion", "quick": args.quick, "threads": args.threads, "joints": 17, "views": 4,
+           "repeats": repeats, "target_ms_at_64": TARGET_MS, "target_speedup": TARGET_SPEEDUP}
+    res["sizes"] = {str(s): one_size(s, repeats, args.batch) for s in sizes}
+    main_size = res["sizes"][str(sizes[0])]
+    res["meets_target"] = bool(main_size["identical"] and main_size["speedup"] >= TARGET_SPEEDUP
+                               and (args.quick or main_size["new_ms"] <= TARGET_MS))
+    # for scale, at the first size: the per-pixel reference and every pixel's exact (unbinned) line
+    h, cams = group(sizes[0])
+    E = epipolar_max(h, cams)
     t = time.perf_counter()
     E_ref = epipolar_max_reference(h, cams)
-    t_ref = time.perf_counter() - t
-    t_fast = t_exact = float("inf")
-    for _ in range(3 if args.quick else 5):
-        t = time.perf_counter()
-        E = epipolar_max(h, cams)
-        t_fast = min(t_fast, time.perf_counter() - t)
-        t = time.perf_counter()
-        E_exact = exact_lines(h, cams)
-        t_exact = min(t_exact, time.perf_counter() - t)
-    print(json.dumps({
-        "benchmark": "fusion", "heatmap": size, "joints": int(h.shape[1]), "views": int(h.shape[0]),
-        "threads": args.threads, "reference_s": t_ref, "fast_s": t_fast, "speedup": t_ref / t_fast,
-        "max_abs_diff": float((E - E_ref).abs().max()),
-        "exact_lines_vectorised_s": t_exact, "speedup_vs_exact_lines": t_exact / t_fast,
-        "mean_abs_diff_vs_exact_lines": float((E - E_exact).abs().mean()),
-        "groups_per_second": 1.0 / t_fast}, indent=2))
+    ref_ms = (time.perf_counter() - t) * 1000.0
+    exact_ms = best_ms(lambda: exact_lines(h, cams), 3)
+    res["per_pixel_reference"] = {"heatmap": sizes[0], "ms": ref_ms, "speedup_of_new": ref_ms / main_size["new_ms"],
+                                  "max_abs_diff": float((E - E_ref).abs().max())}
+    res["exact_lines_vectorised"] = {"heatmap": sizes[0], "ms": exact_ms,
+                                     "speedup_of_new": exact_ms / main_size["new_ms"],
+                                     "mean_abs_diff": float((E - exact_lines(h, cams)).abs().mean())}
+    print(json.dumps(res, indent=2))
 
 
 if __name__ == "__main__":

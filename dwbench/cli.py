@@ -1,7 +1,8 @@
 """The ``dwbench`` command line: thin click commands, each calling one library function.
 
 Errors: a :class:`dwbench.errors.DwbenchError` (or an unreadable file) is printed as one line on stderr
-and exits with status 2; ``--verbose`` shows the traceback instead.
+and exits with status 2, a fault of the machine (:class:`dwbench.errors.EnvironmentFault`: a full disk) with
+status 3; ``--verbose`` shows the traceback instead.
 """
 
 from __future__ import annotations
@@ -214,18 +215,19 @@ def report_cmd(run_dirs, fmt, out, kind, metric, paper, standalone, plots_dir, q
                                for n in ("metrics.json", "predictions.h5", "schedule.json", "train_log.jsonl")])
     text = render(build_table(run_dirs, kind, metric, paper), fmt, standalone=standalone)
     if out:
-        import os
+        from .outputs import write_output
 
-        tmp = f"{out}.tmp-{os.getpid()}"
-        with open(tmp, "w") as f:
-            f.write(text)
-        os.replace(tmp, out)  # atomic: a killed report leaves the old file or the new one
+        # whole or not at all, and a full disk is an error, not "wrote"
+        write_output(out, text, what=f"the {_FORMAT_NAMES[fmt]} tables")
         click.echo(f"wrote {out}", err=True)
     else:
         click.echo(text, nl=False)
     if plots_dir:
         for p in write_plots(run_dirs, plots_dir, metric, progress=not quiet):
             click.echo(f"wrote {p}", err=True)
+
+
+_FORMAT_NAMES = {"latex": "LaTeX", "markdown": "Markdown", "csv": "CSV", "json": "JSON"}
 
 
 def _prepare_options(f):
@@ -313,14 +315,25 @@ def prepare_motion_cmd(out, motion_dir, subjects, rig, max_frames, skip_outside,
 
 @cli.command("inspect", epilog="""\b
 Example:
-  dwbench inspect runs/sample.h5""")
+  dwbench inspect runs/sample.h5 --sequences      # with the sequence names and frame counts an import must match""")
 @click.argument("store", type=click.Path(dir_okay=False))
-def inspect_cmd(store):
-    """Show what a STORE holds: subjects, actions, frames, views, 2D sources and their error, size."""
+@click.option("--sequences", is_flag=True, help="Also list every sequence: name, subject, action, split, frames.")
+@click.option("--json", "as_json", is_flag=True, help="Print the whole summary as JSON (sequences included).")
+def inspect_cmd(store, sequences, as_json):
+    """Show what a STORE holds: subjects, actions, frames, views and cameras, 2D sources and their error, size.
+
+    Files of your own heatmaps or detections are matched to a store by its sequence names, frame counts and
+    camera order: --sequences lists them."""
+    import json
+
     from .console import results_console
     from .data.store_summary import inspect_store, inspect_table
 
-    results_console().print(inspect_table(inspect_store(store)))
+    info = inspect_store(store)
+    if as_json:
+        click.echo(json.dumps(info, indent=2))
+    else:
+        results_console().print(inspect_table(info, sequences=sequences))
 
 
 def _csv(text: str | None) -> list[str] | None:
@@ -570,7 +583,16 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(130)
     except click.ClickException as e:
         exit_with(DwbenchError(e.format_message()))
-    except (OSError, ValueError) as e:  # unreadable/unwritable paths that slipped past the checks
+    except MemoryError as e:  # the machine, not the input: the same command fits with less at once
+        from .errors import EnvironmentFault
+
+        exit_with(EnvironmentFault(f"out of memory ({e or 'an allocation failed'}); lower --batch-size or --jobs, "
+                                   f"or free memory, and rerun"))
+    except OSError as e:  # unreadable/unwritable paths that slipped past the checks
+        from .errors import ENVIRONMENT_ERRNOS, write_error
+
+        exit_with(write_error(e) if e.errno in ENVIRONMENT_ERRNOS else DwbenchError(str(e)))
+    except ValueError as e:
         exit_with(DwbenchError(str(e)))
     sys.exit(rv if isinstance(rv, int) else 0)
 

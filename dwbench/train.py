@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import time
 from collections import OrderedDict
 from pathlib import Path
@@ -27,7 +28,7 @@ import torch
 from . import interrupts
 from .device import device_for, to_device
 from .errors import DwbenchError
-from .outputs import output_lock
+from .outputs import output_lock, publish, write_output, written
 from .provenance import provenance
 from .train_config import (CHECKPOINT, FINAL, LOG, TIMING, TrainConfig, lr_at,  # noqa: F401  (this module's API)
                            model_file)
@@ -58,16 +59,97 @@ class TrainTask(Protocol):
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
+    """``obj`` (reduced to :func:`_plain` data) saved at ``path``: written beside it, flushed to the disk, then
+    renamed over it, so ``path`` holds the old file or the whole new one."""
+    import io
+
+    buf = io.BytesIO()  # serialised in memory: torch's zip writer hides a failed write behind its own error
+    torch.save(_plain(obj), buf)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with written(tmp, "wb", what="the checkpoint", shown=path) as f:
+        f.write(buf.getbuffer())
+    publish(tmp, path, what="the checkpoint")
+
+
+def _numpy_safe() -> list:
+    """The numpy types a checkpoint may hold besides what ``weights_only`` admits by default (scalars and arrays,
+    as a task's config or validation may carry): their pickles rebuild an array or a number, never call out. The
+    two rebuilders are admitted under both numpy spellings (``numpy.core`` in numpy 1, ``numpy._core`` in numpy
+    2): a file written under one is read under the other."""
+    dtypes = getattr(np, "dtypes", None)
+    safe: list = [np.dtype, np.ndarray, *(getattr(dtypes, n) for n in dir(dtypes) if n.endswith("DType"))]
+    for module in ("numpy._core.multiarray", "numpy.core.multiarray"):
+        try:
+            m = __import__(module, fromlist=["scalar", "_reconstruct"])
+            found = [m.scalar, m._reconstruct]
+        except (ImportError, AttributeError):
+            continue
+        for f in found:
+            safe += [(f, f"{prefix}.{f.__name__}") for prefix in ("numpy.core.multiarray", "numpy._core.multiarray")]
+        break
+    return safe
+
+
+def _numpy_admitted():
+    """The context in which a weights-only load admits :func:`_numpy_safe` (torch >= 2.5; older torch admits
+    its defaults only, so a checkpoint holding numpy values is refused there)."""
+    import contextlib
+
+    if not hasattr(torch.serialization, "safe_globals"):
+        return contextlib.nullcontext()
+    return torch.serialization.safe_globals(_numpy_safe())
+
+
+def _plain(obj: Any) -> Any:
+    """``obj`` with every value one a weights-only ``torch.load`` admits: tensors, dicts, lists, tuples, numbers,
+    strings (numpy scalars become numbers, numpy arrays lists, paths strings). Anything else is a bug in the
+    task that produced it and raises ``TypeError`` here rather than a checkpoint that cannot be loaded."""
+    if obj is None or isinstance(obj, (bool, int, float, str, bytes, torch.Tensor, torch.dtype, torch.device)):
+        return obj
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, dict):
+        kind = OrderedDict if isinstance(obj, OrderedDict) else dict
+        return kind((_plain(k), _plain(v)) for k, v in obj.items())
+    if isinstance(obj, list):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_plain(v) for v in obj)
+    raise TypeError(f"a checkpoint cannot hold a {type(obj).__module__}.{type(obj).__qualname__}")
+
+
+def load_data(path: Path, what: str = "not a readable dwbench checkpoint") -> Any:
+    """The object saved in ``path``, read with ``weights_only=True``: a file that holds code (any type beyond
+    tensors, containers, numbers, strings and numpy scalars/arrays) is refused in one line naming the first such
+    type, before anything in it runs; an unreadable file gets ``what`` and the error's type."""
+    import pickle
+
+    try:
+        with _numpy_admitted():
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        found = re.search(r"GLOBAL ([\w.]+)", str(e))  # torch names the global it refused, before calling it
+        if found:
+            raise DwbenchError(f"refused: the file holds code, not only data; dwbench loads checkpoints that "
+                               f"hold tensors, dicts, lists, numbers and strings (first disallowed type: "
+                               f"{found.group(1)})", path) from None
+        raise DwbenchError(f"{what} ({type(e).__name__})", path) from None
+    except OSError as e:
+        raise DwbenchError(f"{what} ({e.strerror or type(e).__name__})", path) from None
+    except Exception as e:  # torch raises many types for a truncated or corrupt file
+        raise DwbenchError(f"{what} ({type(e).__name__})", path) from None
 
 
 def _write_lines(path: Path, rows: list[dict]) -> None:
     """JSON lines, atomically."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(json.dumps(row) + "\n" for row in rows))
-    os.replace(tmp, path)
+    with written(tmp, "w", what="the training log", shown=path) as f:
+        f.write("".join(json.dumps(row) + "\n" for row in rows))
+    publish(tmp, path, what="the training log")
 
 
 def check_compatible(saved: dict, expected: dict, path: Path) -> None:
@@ -88,10 +170,7 @@ def load_model_file(path: str | os.PathLike, method: str) -> dict:
     path = model_file(path)
     if not path.exists():
         raise DwbenchError("checkpoint not found", path)
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises many types for a corrupt file
-        raise DwbenchError(f"not a readable dwbench checkpoint ({type(e).__name__})", path) from None
+    blob = load_data(path)
     missing = [k for k in ("method", "config", "state_dict") if not isinstance(blob, dict) or k not in blob]
     if missing:
         raise DwbenchError(f"not a dwbench checkpoint (no {missing[0]!r})", path)
@@ -134,7 +213,7 @@ class _Session:
 
     def __init__(self, task: TrainTask, out: Path, cfg: TrainConfig, device: str):
         self.task, self.out, self.cfg = task, out, cfg
-        self.task_cfg = task.config()
+        self.task_cfg = _plain(task.config())  # as a checkpoint holds it, so the two compare equal
         self.dev = device_for(device, getattr(task, "devices", ("cpu",)), task.method)
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed % (2 ** 32))
@@ -282,9 +361,10 @@ def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs:
     record = s.final_record(inputs, time.time() - t_start)
     _atomic_save(record, out / FINAL)
     s.write_logs()
-    (out / "train_summary.json").write_text(json.dumps(
+    write_output(out / "train_summary.json", json.dumps(
         {"method": task.method, "config": s.task_cfg, "train_config": cfg.to_dict(), "steps": s.step,
-         "final": s.log[-1] if s.log else None, "provenance": record["provenance"]}, indent=2, default=str))
+         "final": s.log[-1] if s.log else None, "provenance": record["provenance"]}, indent=2, default=str),
+        what="the training summary")
     return record
 
 
@@ -295,11 +375,7 @@ EXTENSIBLE = ("max_steps", "epochs")
 
 def _load_checkpoint(path: Path) -> dict:
     """A ``checkpoint.pt`` to resume from, checked: readable, with every field a resume needs."""
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises many types for a truncated or corrupt file
-        raise DwbenchError(f"cannot resume: the checkpoint is not readable ({type(e).__name__}); remove it to "
-                           f"start over", path) from None
+    ck = load_data(path, "cannot resume: the checkpoint is not readable; remove it to start over")
     need = ("config", "train_config", "state_dict", "optimizer", "step", "log")
     missing = [k for k in need if not isinstance(ck, dict) or k not in ck]
     if missing:

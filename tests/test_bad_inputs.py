@@ -1,5 +1,6 @@
-"""Every case of the bad-input corpus (``tests/bad_inputs/corpus.py``) through the CLI: exit status 2, one line
-on stderr naming the file and the problem, no traceback, nothing at the output path."""
+"""Every case of the bad-input corpus (``tests/bad_inputs/corpus.py``) through the CLI: exit status 2 (3 for a
+fault of the machine, such as a full disk), one line on stderr naming the file and the problem, no traceback,
+nothing at the output path."""
 
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ def _make(name, tmp_path, ctx):
 
 def _check(c, code, err):
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2, f"exit status {code}, stderr: {err!r}"
+    assert code == c.status, f"exit status {code}, stderr: {err!r}"
     assert "Traceback" not in err, err
     assert len(lines) == 1, f"{len(lines)} stderr lines: {err!r}"
     missing = [e for e in c.expect if e.lower() not in lines[0].lower()]

@@ -1,5 +1,7 @@
 """The prepare pipeline, motion files, the embedded sample and the prepare/inspect commands."""
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -194,6 +196,14 @@ def test_prepare_sample_and_inspect_cli(tmp_path):
     r = CliRunner().invoke(cli, ["inspect", str(out)])
     assert r.exit_code == 0, r.output
     assert "S9 (test)" in r.output and "params 32 px" in r.output and "0.00" in r.output
+    assert "view 0: 54138969" in r.output and "S9/Walking_1" not in r.output
+    r = CliRunner().invoke(cli, ["inspect", str(out), "--sequences"])
+    assert r.exit_code == 0 and "S9/Walking_1" in r.output and "S1/Directions_1" in r.output
+    r = CliRunner().invoke(cli, ["inspect", str(out), "--json"])
+    info = json.loads(r.output)
+    assert len(info["sequences"]) == 28 and info["cameras"][0] == "54138969"
+    assert {"name": "S9/Walking_1", "subject": "S9", "action": "Walking", "split": "test",
+            "n_frames": 6} in info["sequences"]
     r = CliRunner().invoke(cli, ["inspect", str(tmp_path / "missing.h5")])
     assert r.exit_code == 2 and "no such store" in r.output
 

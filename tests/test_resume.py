@@ -149,7 +149,7 @@ def reference_model(train_store, tmp_path_factory):
 
 
 def _final(out: Path) -> tuple[dict, list]:
-    rec = torch.load(out / "model.pt", map_location="cpu", weights_only=False)
+    rec = torch.load(out / "model.pt", map_location="cpu", weights_only=True)
     log = [{k: v for k, v in row.items()} for row in rec["log"]]
     return rec["state_dict"], log
 
@@ -165,7 +165,7 @@ def _same_training(a: Path, b: Path) -> None:
 
 
 def _checkpoint_step(out: Path) -> int:
-    return torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=False)["step"]
+    return torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=True)["step"]
 
 
 def test_train_sigkill_then_rerun_equals_uninterrupted(train_store, reference_model, tmp_path):

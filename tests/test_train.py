@@ -171,7 +171,7 @@ def test_a_signal_stops_a_validation_at_once_and_the_resume_redoes_it(tmp_path):
     with pytest.raises(DwbenchError, match="interrupted at step 8/24.*resume"):
         train(SignalInValidation(at=3), tmp_path / "run", cfg, quiet=True)   # validations at steps 0, 5, 8, ...
     assert time.time() - t < 30
-    ck = torch.load(tmp_path / "run" / "checkpoint.pt", map_location="cpu", weights_only=False)
+    ck = torch.load(tmp_path / "run" / "checkpoint.pt", map_location="cpu", weights_only=True)
     assert ck["step"] == 8 and ck["validation_due"] and "val_mse" not in ck["log"][-1]
     again = train(ToyTask(), tmp_path / "run", cfg, quiet=True)
     assert again["log"] == ref["log"]

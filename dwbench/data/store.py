@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ import h5py
 import hdf5plugin  # noqa: F401  (registers the Blosc filter the dense heatmaps are compressed with)
 import numpy as np
 
-from ..errors import DwbenchError
+from ..errors import ENVIRONMENT_ERRNOS, DwbenchError, EnvironmentFault, write_error
 from ..geometry.camera import Camera
 from .heatmaps import DEFAULT_TRUNCATE, render_heatmaps, to_float16
 from .sequence import SequenceData
@@ -479,13 +480,48 @@ def _part_bytes(seq: SequenceData, heatmaps: dict[str, SourceHeatmaps]) -> int:
     return n
 
 
-def _check_free_space(folder: Path, n_bytes: int) -> None:
-    """Refuse a write that cannot fit: libhdf5 can crash the process (segfault) when the disk fills mid-write."""
-    free = shutil.disk_usage(folder).free
+def _check_free_space(out: Path, n_bytes: int) -> None:
+    """Refuse a write of about ``n_bytes`` for the store ``out`` that cannot fit, in free space (of its folder) or
+    under the process's file-size limit (``ulimit -f``): libhdf5 can crash the process (segfault) when a write
+    fails mid-file, so the fault is reported before it starts, with exit status 3."""
+    free = shutil.disk_usage(out.parent).free
     need = int(n_bytes) + (1 << 20)
     if free < need:
-        raise DwbenchError(f"not enough free space on the device: about {need / 2**20:.1f} MiB needed, "
-                           f"{free / 2**20:.1f} MiB free", folder)
+        raise EnvironmentFault(f"not enough free space on the device: about {need / 2**20:.1f} MiB needed, "
+                               f"{free / 2**20:.1f} MiB free (writing the store)", out)
+    try:
+        import resource
+
+        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    except (ImportError, OSError, ValueError):
+        return
+    if limit != resource.RLIM_INFINITY and limit < need:
+        raise EnvironmentFault(f"file too large for the file-size limit (ulimit -f): about {need / 2**20:.1f} MiB "
+                               f"needed, the limit is {limit / 2**20:.2f} MiB (writing the store)", out)
+
+
+def _environment_fault(e: BaseException, path: Path) -> DwbenchError | None:
+    """The one-line error (exit status 3) a failed HDF5 or OS write of the store ``path`` stands for when the
+    machine caused it (a full disk, a file-size limit, a failing device), else None. libhdf5 reports the system's
+    errno only inside its message ("... errno = 27, error message = 'File too large' ...")."""
+    if not isinstance(e, (OSError, RuntimeError)):
+        return None
+    code = getattr(e, "errno", None)
+    if code not in ENVIRONMENT_ERRNOS:
+        found = re.search(r"errno = (\d+)", str(e))
+        code = int(found.group(1)) if found else None
+    if code not in ENVIRONMENT_ERRNOS:
+        return None
+    return write_error(OSError(code, os.strerror(code)), path, "the store")
+
+
+def _fsync_file(path: Path) -> None:
+    """Put ``path``'s bytes on the disk before it is renamed into place (a crash then keeps a whole file)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _part_name(seq_name: str) -> str:
@@ -569,16 +605,20 @@ class StoreWriter:
             raise DwbenchError(f"{seq.name}: {seq.n_views} cameras, the store has {self.attrs['n_views']} views")
         final = self.parts_dir / _part_name(seq.name)
         tmp = final.with_name(f"{final.name}.tmp-{os.getpid()}")   # one per writer: no two share a partial part
-        _check_free_space(self.out.parent, _part_bytes(seq, heatmaps or {}))
+        _check_free_space(self.out, _part_bytes(seq, heatmaps or {}))
         try:
             self.parts_dir.mkdir(exist_ok=True)
             with h5py.File(tmp, "w", track_order=False) as f:
                 f.attrs["part_key"] = self.part_key
                 f.attrs["name"] = seq.name
                 self._write_group(f.create_group("seq"), seq, heatmaps or {})
+            _fsync_file(tmp)
             os.replace(tmp, final)
-        except BaseException:
+        except BaseException as e:
             self.abandon()
+            fault = _environment_fault(e, self.out)
+            if fault is not None:  # complete parts stay: freeing space and rerunning resumes
+                raise fault from None
             raise
         self._names.append(seq.name)
 
@@ -651,18 +691,26 @@ class StoreWriter:
             raise DwbenchError("no sequences to write", self.out)
         if self.partial.exists():
             self.partial.unlink()
-        _check_free_space(self.out.parent, sum((self.parts_dir / _part_name(n)).stat().st_size
+        _check_free_space(self.out, sum((self.parts_dir / _part_name(n)).stat().st_size
                                                for n in set(self._names)))
-        with h5py.File(self.partial, "w") as f:
-            for k in ("schema", "schema_version", "dataset", "fps", "joint_names", "joint_parents", "root_joint",
-                      "n_views", "provenance"):
-                f.attrs[k] = self.attrs[k]
-            seqs = f.create_group("sequences")
-            for name in sorted(set(self._names)):
-                subject, rest = name.split("/", 1)
-                sg = seqs.require_group(subject)
-                with h5py.File(self.parts_dir / _part_name(name), "r") as part:
-                    part.copy(part["seq"], sg, name=rest)
-        os.replace(self.partial, self.out)
+        try:
+            with h5py.File(self.partial, "w") as f:
+                for k in ("schema", "schema_version", "dataset", "fps", "joint_names", "joint_parents",
+                          "root_joint", "n_views", "provenance"):
+                    f.attrs[k] = self.attrs[k]
+                seqs = f.create_group("sequences")
+                for name in sorted(set(self._names)):
+                    subject, rest = name.split("/", 1)
+                    sg = seqs.require_group(subject)
+                    with h5py.File(self.parts_dir / _part_name(name), "r") as part:
+                        part.copy(part["seq"], sg, name=rest)
+            _fsync_file(self.partial)
+            os.replace(self.partial, self.out)
+        except (OSError, RuntimeError) as e:
+            fault = _environment_fault(e, self.out)
+            if fault is None:
+                raise
+            self.partial.unlink(missing_ok=True)  # the parts stay: a rerun assembles the store from them
+            raise fault from None
         shutil.rmtree(self.parts_dir, ignore_errors=True)
         return self.out

@@ -18,7 +18,9 @@ def inspect_store(path: str | os.PathLike) -> dict:
         dict with ``path``, ``dataset``, ``fps``, ``n_views``, ``size_bytes``, ``subjects`` (name -> split),
         ``actions`` (sorted), ``n_sequences``, ``n_frames`` (total), ``sources``: name -> ``{"mean_error_px",
         "heatmap_mode", "heatmap_size", "reference"}`` where the error is the mean 2D distance (px, original
-        images, all views and frames) to the ``gt`` source, or to the projection of ``gt3d`` when there is none.
+        images, all views and frames) to the ``gt`` source, or to the projection of ``gt3d`` when there is none;
+        ``cameras`` (the camera names in view order) and ``sequences``: one ``{"name", "subject", "action",
+        "split", "n_frames"}`` per sequence, what a file of one's own heatmaps or detections must match.
     """
     p = Path(path)
     with open_store(p) as store:
@@ -28,8 +30,13 @@ def inspect_store(path: str | os.PathLike) -> dict:
         err_sum: dict[str, float] = {}
         err_n: dict[str, int] = {}
         modes: dict[str, tuple[str, int | None]] = {}
+        sequences: list[dict] = []
+        cameras: list[str] = []
         for name in store.sequence_names():
             seq = store.sequence(name)
+            sequences.append({"name": name, "subject": seq.subject, "action": seq.action, "split": seq.split,
+                              "n_frames": int(seq.n_frames)})
+            cameras = cameras or [c.name for c in seq.cameras]
             subjects[seq.subject] = seq.split
             actions.add(seq.action)
             n_frames += seq.n_frames
@@ -51,6 +58,7 @@ def inspect_store(path: str | os.PathLike) -> dict:
             "actions": sorted(actions), "n_sequences": len(store.sequence_names()), "n_frames": n_frames,
             "sources": {s: {"mean_error_px": err_sum[s] / max(err_n[s], 1), "heatmap_mode": modes[s][0],
                             "heatmap_size": modes[s][1], "reference": reference} for s in sorted(err_sum)},
+            "cameras": cameras, "sequences": sequences,
         }
 
 
@@ -62,13 +70,14 @@ def _human_bytes(n: int) -> str:
     return f"{n} B"
 
 
-def inspect_table(info: dict):
-    """A rich renderable of :func:`inspect_store`'s summary."""
+def inspect_table(info: dict, sequences: bool = False):
+    """A rich renderable of :func:`inspect_store`'s summary (with ``sequences``, a row per sequence too)."""
     from rich.console import Group
     from rich.table import Table
 
     head = Table(show_header=False, box=None, title=f"[bold]{info['path']}[/]", title_justify="left")
     head.add_row("dataset", f"{info['dataset']} ({info['fps']:g} Hz, {info['n_views']} views)")
+    head.add_row("cameras", ", ".join(f"view {i}: {c or '-'}" for i, c in enumerate(info["cameras"])))
     head.add_row("subjects", ", ".join(f"{s} ({split})" for s, split in info["subjects"].items()))
     head.add_row("actions", f"{len(info['actions'])}: " + ", ".join(info["actions"]))
     head.add_row("sequences", f"{info['n_sequences']} ({info['n_frames']:,} frames, "
@@ -82,4 +91,13 @@ def inspect_table(info: dict):
         hm = s["heatmap_mode"] if s["heatmap_mode"] == "none" else f"{s['heatmap_mode']} {s['heatmap_size']} px"
         src.add_row(name, f"{s['mean_error_px']:.2f}", hm)
     ref = next(iter(info["sources"].values()), {}).get("reference", "gt source")
-    return Group(head, src, f"[dim]errors against the {ref}, over all views and frames[/]")
+    parts = [head, src, f"[dim]errors against the {ref}, over all views and frames[/]"]
+    if sequences:
+        seqs = Table(title="sequences", title_justify="left")
+        for col, just in (("name", "left"), ("subject", "left"), ("action", "left"), ("split", "left"),
+                          ("frames", "right")):
+            seqs.add_column(col, justify=just)
+        for q in info["sequences"]:
+            seqs.add_row(q["name"], q["subject"], q["action"], q["split"], str(q["n_frames"]))
+        parts.append(seqs)
+    return Group(*parts)

@@ -34,11 +34,23 @@ def _plt():
 
 def _save(fig, out: Path) -> list[Path]:
     """Save ``fig`` as ``out.png`` and ``out.pdf``; returns both paths."""
-    out.parent.mkdir(parents=True, exist_ok=True)
+    import io
+
+    from ..errors import write_error
+    from ..outputs import write_output
+
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise write_error(e, out.parent, "the figures") from None
     paths = [out.with_suffix(".png"), out.with_suffix(".pdf")]
-    for p in paths:
-        fig.savefig(p, dpi=_DPI, bbox_inches="tight")
-    _plt().close(fig)
+    try:
+        for p in paths:  # rendered in memory, then written whole or not at all (a full disk is one line)
+            buf = io.BytesIO()
+            fig.savefig(buf, format=p.suffix[1:], dpi=_DPI, bbox_inches="tight")
+            write_output(p, buf.getvalue(), what="the figures")
+    finally:
+        _plt().close(fig)
     return paths
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import shutil
@@ -13,6 +12,7 @@ import time
 from pathlib import Path
 
 from ..interrupts import die_with_parent, sigterm_as_interrupt
+from ..outputs import file_locks
 from .plan import FAILED, LOG, Job
 
 
@@ -99,6 +99,7 @@ def _work(job_file: str) -> int:
     import torch
 
     torch.set_num_threads(threads)
+    fcntl = file_locks()
     with open(d / ".lock", "w") as lock:
         # An orphan of a killed sweep may still work here: wait for it, then see what it left.
         fcntl.flock(lock, fcntl.LOCK_EX)

@@ -46,6 +46,7 @@ class Case:
     expect: substrings that must all appear in the error line (case-insensitive): the file and the problem.
     out: the output path that must not exist afterwards (None: the command writes nothing).
     cleanup: called after the check (unmounts).
+    status: the exit status: 2 for bad input, 3 where the machine is at fault (a full disk).
     """
 
     argv: list[str]
@@ -53,6 +54,7 @@ class Case:
     out: Path | None = None
     cleanup: Callable[[], None] | None = None
     extra_absent: list[Path] = field(default_factory=list)
+    status: int = 2
 
 
 class Unavailable(Exception):
@@ -515,7 +517,7 @@ def case_prepare_disk_full(tmp, ctx):
     full = tmp / "full"
     cleanup = _mount(full, "size=64k")
     out = full / "s.h5"
-    return Case(_prepare_sample(out, frames=100), ("/full", "free space"), out=out, cleanup=cleanup)
+    return Case(_prepare_sample(out, frames=100), ("/full", "free space"), out=out, cleanup=cleanup, status=3)
 
 
 @case
@@ -759,7 +761,7 @@ for _name, (_extra, _expect) in _RUN_ATTACKS.items():
 def case_model_without_config(tmp, ctx):
     import torch
 
-    blob = torch.load(ctx.model_dir / "model.pt", map_location="cpu", weights_only=False)
+    blob = torch.load(ctx.model_dir / "model.pt", map_location="cpu", weights_only=True)
     del blob["config"]
     p = tmp / "model.pt"
     torch.save(blob, p)

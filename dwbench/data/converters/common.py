@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import builtins
+import codecs
+import importlib
 import pickle
 import zipfile
 from functools import reduce
@@ -27,14 +30,57 @@ def load_npz(path: str | Path, allow_pickle: bool = False) -> dict:
         raise DwbenchError(f"cannot read npz file ({type(e).__name__}: {e})", path) from None
 
 
+class _Disallowed(Exception):
+    """A pickle names a global outside :data:`_PICKLE_GLOBALS`."""
+
+
+def _numpy_internal(name: str):
+    for module in ("numpy._core.multiarray", "numpy.core.multiarray", "numpy._core.numeric", "numpy.core.numeric"):
+        try:
+            return getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError):
+            continue
+    return None
+
+
+# What a pickle of numpy arrays and builtin containers names, under numpy 1 and 2 and pickle protocols 0-5:
+# these rebuild an array, a dtype, a scalar or a container and call nothing else. Any other global (os.system,
+# a class with its own __reduce__) is refused before it is looked up, so a downloaded file cannot run code.
+_PICKLE_GLOBALS = {
+    **{(m, n): _numpy_internal(n) for m in ("numpy.core.multiarray", "numpy._core.multiarray")
+       for n in ("_reconstruct", "scalar")},
+    **{(m, "_frombuffer"): _numpy_internal("_frombuffer") for m in ("numpy.core.numeric", "numpy._core.numeric")},
+    ("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype,
+    ("_codecs", "encode"): codecs.encode,  # protocol 0-2 pickles store bytes as latin-1 text
+    **{(m, n): getattr(builtins, n) for m in ("builtins", "__builtin__")
+       for n in ("set", "frozenset", "list", "dict", "tuple", "complex", "bytearray", "slice", "range")},
+}
+
+
+class _DataUnpickler(pickle.Unpickler):
+    """An unpickler that admits numpy arrays, dtypes and scalars and builtin containers only."""
+
+    def find_class(self, module: str, name: str):
+        found = _PICKLE_GLOBALS.get((module, name))
+        if found is None and module == "numpy.dtypes" and name.endswith("DType"):
+            found = getattr(np.dtypes, name, None)  # the class of a dtype (numpy 2 pickles)
+        if found is None:
+            raise _Disallowed(f"{module}.{name}")
+        return found
+
+
 def load_pickle(path: str | Path):
-    """Unpickle ``path`` (``latin1`` so Python-2 pickles of the releases load); errors -> DwbenchError."""
+    """Unpickle ``path`` (``latin1`` so Python-2 pickles of the releases load), admitting numpy arrays and builtin
+    containers only: a pickle that names anything else (code) is refused before it runs; errors -> DwbenchError."""
     path = Path(path)
     if not path.is_file():
         raise DwbenchError("file not found", path)
     try:
         with open(path, "rb") as f:
-            return pickle.load(f, encoding="latin1")
+            return _DataUnpickler(f, encoding="latin1").load()
+    except _Disallowed as e:
+        raise DwbenchError(f"refused: the pickle holds code, not only numpy arrays and containers (first "
+                           f"disallowed type: {e})", path) from None
     except Exception as e:  # junk bytes make the unpickler raise almost anything (KeyError, OverflowError, ...)
         raise DwbenchError(f"cannot read pickle ({type(e).__name__}: {e})", path) from None
 

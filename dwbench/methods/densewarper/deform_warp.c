@@ -53,7 +53,7 @@ static inline __attribute__((always_inline)) float sample_padded(const float *m,
 
 /* ---------------------------------------------------------------- forward: rows (b, y) split over threads */
 
-typedef struct { const Problem *p; const float *wmT; float *out; int start, stop; } FwdJob;
+typedef struct { const Problem *p; const float *wmT; float *out; int start, stop, failed; } FwdJob;
 
 /* 16 floats in whatever vector registers the target has (GCC/Clang vector extension) */
 typedef float v16f __attribute__((vector_size(64)));
@@ -164,6 +164,11 @@ static void *forward_rows(void *arg) {
     float *acc = (float *)malloc(sizeof(float) * (size_t)J * W);
     float *S = (float *)malloc(sizeof(float) * (size_t)T * W);   /* one output row's samples, tap channel t */
     float *ty = (float *)malloc(sizeof(float) * (size_t)w), *tx = (float *)malloc(sizeof(float) * (size_t)w);
+    if (!acc || !S || !ty || !tx) {  /* reported by dw_forward; free(NULL) is a no-op */
+        job->failed = 1;
+        free(acc); free(S); free(ty); free(tx);
+        return NULL;
+    }
     float Hf = (float)H, Wf = (float)W;
     int Wp = W + 2 * PAD, Hp = H + 2 * PAD;
     for (int item = job->start; item < job->stop; item++) {
@@ -205,6 +210,7 @@ typedef struct {
     float *S;             /* (B, T, A) out: the samples (for the weights' gradient), 0 past cnt[b] */
     float *g_off;         /* (D, B, J, 9, 2, h, w) out */
     int start, stop;      /* range of b * J + ji */
+    int failed;           /* out: 1 where this job's buffers could not be allocated */
 } BwdJob;
 
 /* the samples of one tap channel at the n active pixels (ay, ax) and the gradient G of each, pushed to the
@@ -243,6 +249,11 @@ static void *backward_tasks(void *arg) {
     float *restrict gy = (float *)malloc(sizeof(float) * (size_t)A);
     float *restrict gx = (float *)malloc(sizeof(float) * (size_t)A);
     float *cy = (float *)malloc(sizeof(float) * (size_t)w), *cx = (float *)malloc(sizeof(float) * (size_t)w);
+    if (!gy || !gx || !cy || !cx) {  /* reported by dw_backward */
+        job->failed = 1;
+        free(gy); free(gx); free(cy); free(cx);
+        return NULL;
+    }
     const int32_t *restrict tr0 = p->r0, *restrict tr1 = p->r1, *restrict tc0 = p->c0, *restrict tc1 = p->c1;
     const float *restrict ta0 = p->ra0, *restrict ta1 = p->ra1, *restrict tb0 = p->cb0, *restrict tb1 = p->cb1;
     for (int task = job->start; task < job->stop; task++) {
@@ -331,13 +342,16 @@ int dw_forward(int B, int J, int H, int W, int h, int w, int D, const float *img
         for (int t = 0; t < T; t++) wmT[(size_t)t * J + jo] = wm[(size_t)jo * T + t];
     FwdJob jobs[MAX_THREADS];
     for (int t = 0; t < threads; t++)
-        jobs[t] = (FwdJob){&p, wmT, out, (int)((int64_t)n * t / threads), (int)((int64_t)n * (t + 1) / threads)};
+        jobs[t] = (FwdJob){&p, wmT, out, (int)((int64_t)n * t / threads), (int)((int64_t)n * (t + 1) / threads), 0};
     run_jobs(forward_rows, jobs, sizeof(FwdJob), threads);
     free(wmT);
+    for (int t = 0; t < threads; t++)
+        if (jobs[t].failed) return -1;
     return 0;
 }
 
-/* the samples S and the offsets' gradient g_off at the active pixels, given G (BwdJob); 0 */
+/* the samples S and the offsets' gradient g_off at the active pixels, given G (BwdJob); 0, or -1 where memory
+ * ran out (the outputs are then incomplete) */
 int dw_backward(int B, int J, int H, int W, int h, int w, int D, const float *img, const float *off,
                 const int32_t *dil, const int32_t *r0, const int32_t *r1, const float *ra0, const float *ra1,
                 const int32_t *c0, const int32_t *c1, const float *cb0, const float *cb1, const int32_t *ay,
@@ -348,7 +362,9 @@ int dw_backward(int B, int J, int H, int W, int h, int w, int D, const float *im
     threads = clamp_threads(threads, n);
     BwdJob jobs[MAX_THREADS];
     for (int t = 0; t < threads; t++)
-        jobs[t] = (BwdJob){&p, ay, ax, cnt, A, G, S, g_off, n * t / threads, n * (t + 1) / threads};
+        jobs[t] = (BwdJob){&p, ay, ax, cnt, A, G, S, g_off, n * t / threads, n * (t + 1) / threads, 0};
     run_jobs(backward_tasks, jobs, sizeof(BwdJob), threads);
+    for (int t = 0; t < threads; t++)
+        if (jobs[t].failed) return -1;
     return 0;
 }

@@ -11,10 +11,13 @@ that cross ``u``'s heatmap form a narrow fan, so instead of sampling one line pe
 fan is cut into ``L`` bins of equal angle, fine enough that snapping a line to its bin moves it by at most
 ``step_px / 2`` anywhere in the heatmap (default 0.25 px, half the 0.5 px of nearest-neighbour sampling).
 The max of ``h_u`` is taken once per bin line (L ~ 280 << H*W = 4096 at 64x64) and looked up by each
-pixel's bin. That binned line is the definition used by both :func:`epipolar_max` and the explicit per-pixel
-:func:`epipolar_max_reference`, so the two agree exactly. Against sampling each pixel's exact line the result
-differs only where the <= 0.25 px shift changes which pixel a sample rounds to (mean |diff| ~1e-3 on real
-heatmaps at 64x64). Crops change every frame, so nothing is cached: a fan costs ~1 ms to build.
+pixel's bin. That binned line is the definition used by :func:`epipolar_max` (every pair of a group, or of a
+batch of groups, in one vectorised pass that also runs on a GPU), :func:`epipolar_max_per_pair` (one numpy fan
+per pair, the implementation it replaced) and the explicit per-pixel :func:`epipolar_max_reference`: the three
+agree bit for bit, because the vectorised pass repeats the same floating-point operations on the same values
+(tests/test_fusion.py). Against sampling each pixel's exact line the result differs only where the <= 0.25 px
+shift changes which pixel a sample rounds to (mean |diff| ~1e-3 on real heatmaps at 64x64). Crops change every
+frame, so nothing is cached: the fans are rebuilt for every group (``benchmarks/fusion.py`` times the passes).
 
 Line sampling: a line is clipped to the heatmap rectangle ``[0, W-1] x [0, H-1]`` (pixel centres at integers);
 ``S = 2 * max(H, W)`` equally spaced samples (spacing <= 0.71 px, so no crossed pixel is skipped) are read
@@ -27,6 +30,7 @@ columns and rows.
 
 from __future__ import annotations
 
+import functools
 from typing import Sequence
 
 import numpy as np
@@ -34,7 +38,7 @@ import torch
 
 from ...errors import DwbenchError
 from ...geometry.camera import Camera
-from ...geometry.epipolar import fundamental_from_cameras
+from ...geometry.epipolar import fundamental_from_cameras, fundamental_from_projections
 
 
 def heatmap_cameras(cams: Sequence[Camera], affines: np.ndarray, size: tuple[int, int]) -> list[Camera]:
@@ -51,15 +55,16 @@ def default_samples(H: int, W: int) -> int:
     return 2 * max(H, W)
 
 
-def clip_sample_indices(lines: np.ndarray, H: int, W: int, n_samples: int) -> np.ndarray:
-    """Flat pixel indices (N, S) of ``S`` nearest-neighbour samples on each line clipped to the heatmap.
+def _clip_lines(lines: np.ndarray, H: int, W: int):
+    """Each line clipped to the heatmap rectangle ``[0, W-1] x [0, H-1]`` (Liang-Barsky).
 
     Args:
         lines: (N, 3) lines ``a x + b y + c = 0`` in heatmap px.
 
     Returns:
-        (N, S) int64 indices ``row * W + col``; ``H * W`` (a zero sentinel one past the end) for every sample of
-        a line that misses the rectangle.
+        ok (N,) bool: the line crosses the rectangle; lo, hi (N,): the crossing as a range of the arc length
+        ``t`` (px) from ``(px, py)``, 0 where not ok; px, py (N,): foot of the perpendicular from the
+        rectangle's centre; dx, dy (N,): unit direction along the line. All float64 but ``ok``.
     """
     lines = np.asarray(lines, dtype=np.float64)
     a, b, c = lines[:, 0], lines[:, 1], lines[:, 2]
@@ -84,11 +89,34 @@ def clip_sample_indices(lines: np.ndarray, H: int, W: int, n_samples: int) -> np
         ok &= moving | ((p >= 0.0) & (p <= top))
     ok &= lo <= hi
     lo, hi = np.where(ok, lo, 0.0), np.where(ok, hi, 0.0)
+    return ok, lo, hi, px, py, dx, dy
+
+
+def clip_sample_indices(lines: np.ndarray, H: int, W: int, n_samples: int) -> np.ndarray:
+    """Flat pixel indices (N, S) of ``S`` nearest-neighbour samples on each line clipped to the heatmap.
+
+    Args:
+        lines: (N, 3) lines ``a x + b y + c = 0`` in heatmap px.
+
+    Returns:
+        (N, S) int64 indices ``row * W + col``; ``H * W`` (a zero sentinel one past the end) for every sample of
+        a line that misses the rectangle.
+    """
+    ok, lo, hi, px, py, dx, dy = _clip_lines(lines, H, W)
     s = np.arange(n_samples) / max(n_samples - 1, 1)
     t = lo[:, None] + (hi - lo)[:, None] * s[None, :]
     col = np.clip(np.rint(px[:, None] + t * dx[:, None]), 0, W - 1).astype(np.int64)
     row = np.clip(np.rint(py[:, None] + t * dy[:, None]), 0, H - 1).astype(np.int64)
     return np.where(ok[:, None], row * W + col, H * W)
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_grid(H: int, W: int) -> np.ndarray:
+    """(H*W, 3) float64 homogeneous pixel centres ``(col, row, 1)`` of an H x W heatmap, row-major (read-only)."""
+    rows, cols = np.mgrid[0:H, 0:W]
+    x = np.stack([cols.ravel(), rows.ravel(), np.ones(H * W)], axis=1).astype(np.float64)
+    x.flags.writeable = False
+    return x
 
 
 def line_fan(cam_v: Camera, cam_u: Camera, H: int, W: int, step_px: float = 0.5):
@@ -99,9 +127,7 @@ def line_fan(cam_v: Camera, cam_u: Camera, H: int, W: int, step_px: float = 0.5)
         pixel_bin (H*W,) int64: the bin of the epipolar line of each pixel of ``v`` (row-major).
     """
     F = fundamental_from_cameras(cam_v, cam_u)                          # l_u = F x_v
-    rows, cols = np.mgrid[0:H, 0:W]
-    x = np.stack([cols.ravel(), rows.ravel(), np.ones(H * W)], axis=1).astype(np.float64)
-    lines = x @ F.T                                                     # (H*W, 3)
+    lines = _pixel_grid(H, W) @ F.T                                     # (H*W, 3)
     e = np.linalg.svd(F.T)[2][-1]                                        # epipole in u: F^T e = 0 -> e^T F = 0
     corners = np.array([[0, 0], [W - 1, 0], [0, H - 1], [W - 1, H - 1]], dtype=np.float64)
     scale = max(np.abs(e[:2]).max(), 1e-300)
@@ -128,27 +154,237 @@ def line_fan(cam_v: Camera, cam_u: Camera, H: int, W: int, step_px: float = 0.5)
     return bin_lines, k
 
 
-def _check(h: torch.Tensor, cams: Sequence[Camera]) -> tuple[int, int, int, int]:
-    if h.dim() != 4 or h.shape[0] != len(cams):
-        raise DwbenchError(f"epipolar_max: h must be (V, J, H, W) with V = {len(cams)} cameras, "
-                           f"got {tuple(h.shape)}")
-    return tuple(h.shape)
+def line_fans(cams_v: Sequence[Camera], cams_u: Sequence[Camera], H: int, W: int, step_px: float = 0.5):
+    """:func:`line_fan` of ``P`` view pairs at once, bit for bit the same numbers.
 
-
-def epipolar_max(h: torch.Tensor, cams: Sequence[Camera], n_samples: int | None = None,
-                 step_px: float = 0.5) -> torch.Tensor:
-    """Max of each other view's heatmap along every pixel's (binned) epipolar line.
+    Every elementwise step runs once on all pairs stacked (numpy's elementwise functions give the same bits
+    whatever the batch), the one BLAS product whose rounding depends on how it is called (each fan's bin
+    lines times its epipole, a matrix-vector product) stays one such call per fan, and a pair whose epipole is
+    at infinity goes through :func:`line_fan` itself.
 
     Args:
-        h: (V, J, H, W) captured heatmaps, view ``u``'s in its own crop.
-        cams: V heatmap cameras (each view's camera through its crop affine, pixels = heatmap px).
-        n_samples: S samples per line (default ``2 * max(H, W)``); step_px: bin width (module doc).
+        cams_v, cams_u: P heatmap cameras each: fan ``p`` holds the lines in ``cams_u[p]``'s heatmap of the
+            pixels of ``cams_v[p]``.
+        H, W: heatmap size (px); step_px: bin width (module doc).
 
     Returns:
-        E (V, V, J, H, W): ``E[v, u](x)`` = max of ``h[u]`` on the bin line of pixel ``x`` of view ``v``;
-        ``E[v, v] = h[v]``.
+        bin_lines (L, 3) float64: the P fans' bin lines one after another (heatmap px of view u);
+        counts (P,) int64: the number of bin lines of each fan;
+        pixel_bin (P, H*W) int64: the bin of each pixel of view v within its own fan.
     """
-    V, J, H, W = _check(h, cams)
+    n_pairs = len(cams_v)
+    if len(cams_u) != n_pairs:
+        raise DwbenchError(f"line_fans: {n_pairs} cameras v but {len(cams_u)} cameras u")
+    proj = {id(c): c.P for c in (*cams_v, *cams_u)}                      # a group's views recur in many pairs
+    F = fundamental_from_projections(np.stack([proj[id(c)] for c in cams_v]),
+                                     np.stack([proj[id(c)] for c in cams_u]))
+    lines = np.matmul(_pixel_grid(H, W), F.transpose(0, 2, 1))          # (P, H*W, 3), l_u = F x_v
+    e = np.linalg.svd(F.transpose(0, 2, 1))[2][:, -1]                    # (P, 3) epipoles in u
+    scale = np.maximum(np.abs(e[:, :2]).max(1), 1e-300)
+    finite = np.abs(e[:, 2]) > 1e-9 * scale
+    fans: list = [None] * n_pairs
+    pixel_bin = np.empty((n_pairs, H * W), dtype=np.int64)
+    fi = np.flatnonzero(finite)
+    if len(fi):
+        corners = np.array([[0, 0], [W - 1, 0], [0, H - 1], [W - 1, H - 1]], dtype=np.float64)
+        ep = e[fi, :2] / e[fi, 2:3]
+        psi = np.arctan2(lines[..., 1], lines[..., 0])
+        if len(fi) < n_pairs:
+            psi = psi[fi]
+        ref = np.median(psi, axis=1)[:, None]
+        # (psi - ref + pi/2) % pi - pi/2 + ref, the same roundings: the remainder returns its argument
+        # unchanged in [0, pi), so it only runs where a line angle wraps
+        a = psi - ref
+        a += np.pi / 2
+        wrap = (a < 0) | (a >= np.pi)
+        if wrap.any():
+            a[wrap] %= np.pi
+        a -= np.pi / 2
+        a += ref
+        r_max = np.linalg.norm(corners[None] - ep[:, None], axis=2).max(1)
+        dpsi = step_px / r_max
+        low = a.min(1)
+        a -= low[:, None]
+        a /= dpsi[:, None]
+        k = np.rint(a, out=a).astype(np.int64)
+        pixel_bin[fi] = k
+        counts = k.max(1) + 1
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        local = np.arange(counts.sum()) - np.repeat(first, counts)
+        ang = np.repeat(low, counts) + np.repeat(dpsi, counts) * local
+        n = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        for j, p in enumerate(fi):
+            nj = n[first[j]:first[j] + counts[j]]
+            fans[p] = np.concatenate([nj, -(nj @ ep[j])[:, None]], axis=1)
+    for p in np.flatnonzero(~finite):
+        fans[p], pixel_bin[p] = line_fan(cams_v[p], cams_u[p], H, W, step_px)
+    return np.concatenate(fans), np.array([len(f) for f in fans], dtype=np.int64), pixel_bin
+
+
+def _check(h: torch.Tensor, cams) -> tuple[int, int, int, int, int]:
+    """(B, V, J, H, W) of ``h``: (V, J, H, W) with V cameras, or (B, V, J, H, W) with B lists of V."""
+    if h.dim() == 4 and len(cams) == h.shape[0] and all(isinstance(c, Camera) for c in cams):
+        return (1, *h.shape)
+    if (h.dim() == 5 and len(cams) == h.shape[0]
+            and all(not isinstance(c, Camera) and len(c) == h.shape[1] for c in cams)):
+        return tuple(h.shape)
+    raise DwbenchError(f"epipolar_max: h must be (V, J, H, W) with V cameras or (B, V, J, H, W) with B lists of "
+                       f"V cameras, got h {tuple(h.shape)} for {len(cams)} camera(s)")
+
+
+def _check_group(h: torch.Tensor, cams) -> tuple[int, int, int, int]:
+    """(V, J, H, W) of one group's ``h`` and its V cameras."""
+    if h.dim() != 4:
+        raise DwbenchError(f"epipolar_max: one group's h must be (V, J, H, W), got {tuple(h.shape)}")
+    return _check(h, cams)[1:]
+
+
+def _gather_table(h: torch.Tensor, blocks: int) -> torch.Tensor:
+    """Flat joint-major gather table of heatmaps, for :func:`_line_maxima`.
+
+    A float32 gather along the last dimension is torch's fast one, hence joint-major; a zero after each view is
+    the sentinel read by lines that miss it.
+
+    Args:
+        h: (M, J, H, W) heatmaps of M views; blocks: 1, or 6 for the neighbour pairs.
+
+    Returns:
+        (J, blocks * N) with ``N = M * (H*W + 1)``: block 0 holds view ``m``'s pixel ``f`` at ``m (H*W + 1) + f``;
+        with 6 blocks, blocks 1-5 hold the max of pixels ``(f, f + W)`` (down), ``(f, f + 1)`` (right),
+        ``(f, f + W + 1)`` (down-right), ``(f, f + 1)`` again and ``(f + 1, f + W)`` (down-left) of block 0; a
+        pair that would leave its view is never read.
+    """
+    M, J, H, W = h.shape
+    HW1 = H * W + 1
+    N = M * HW1
+    out = h.new_empty(J, blocks, M, HW1)
+    out[:, 0, :, :-1] = h.reshape(M, J, H * W).transpose(0, 1)
+    out[:, 0, :, -1] = 0
+    out = out.view(J, blocks, N)
+    if blocks > 1:
+        table = out[:, 0]
+        for blk, i, j in ((1, 0, W), (2, 0, 1), (3, 0, W + 1), (5, 1, W)):
+            n = N - j
+            torch.maximum(table[:, i:i + n], table[:, j:], out=out[:, blk, :n])
+            out[:, blk, n:] = table[:, n:]
+        out[:, 4] = out[:, 2]
+    return out.view(J, blocks * N)
+
+
+def _line_maxima(h: torch.Tensor, lines: np.ndarray, base: np.ndarray, n_samples: int) -> torch.Tensor:
+    """Max of each line's view over the line's samples, sampled as :func:`clip_sample_indices` does.
+
+    Sample positions are computed in torch float64 with the same operations in the same order as the numpy
+    sampler (IEEE multiply, add and round-half-even give the same bits), so every line reads exactly the same
+    pixels. The sampler's clip to the rectangle is left out: the samples lie on the clipped segment, within
+    float rounding (~1e-13 px) of the rectangle, so their rounded coordinates are already inside it.
+
+    With samples less than 1 px apart (the default ``S = 2 max(H, W)`` spaces them <= 0.71 px), a sample and
+    the next are the same pixel or 8-neighbours, so each such pair is one read of a table of neighbour maxima
+    (:func:`_gather_table`), which halves the gather. Rows and columns are monotone along a line, so each line
+    steps one way in each, and the pair's table index is linear in its row and column steps with coefficients
+    per line: the even sample's pixel, moved back one row (column) where the line goes up (left) to the pixel
+    the block's max is indexed by, in the block of the step's direction (a line whose row and column move in
+    opposite directions reads its diagonal steps in the down-left block).
+
+    Args:
+        h: (M, J, H, W) float32 heatmaps of the views the lines are in; lines: (L, 3) lines in heatmap px;
+        base (L,) int64: ``m * (H*W + 1)`` for a line in view ``m``; n_samples: S.
+
+    Returns:
+        (J, L) line maxima (0 for a line that misses its view), on ``h``'s device.
+    """
+    M, J, H, W = h.shape
+    N = M * (H * W + 1)
+    dev = h.device
+    ok, lo, hi, px, py, dx, dy = _clip_lines(lines, H, W)
+    f64 = dict(dtype=torch.float64, device=dev)
+    lo_t, w_t, px_t, py_t, dx_t, dy_t = (torch.as_tensor(v, **f64) for v in (lo, hi - lo, px, py, dx, dy))
+    step = np.arange(n_samples) / max(n_samples - 1, 1)
+    pairs = n_samples > 1 and (hi - lo).max(initial=0.0) / (n_samples - 1) < 0.99
+    if pairs and n_samples % 2:
+        step = np.append(step, step[-1])                    # the last sample paired with itself
+    # (S, L): sample-major, so a pair is two rows and the max runs over the leading dimension
+    t = torch.outer(torch.as_tensor(step, **f64), w_t).add_(lo_t)
+    col = (t * dx_t).add_(px_t).round_()
+    row = t.mul_(dy_t).add_(py_t).round_()
+    base_t = torch.as_tensor(base, **f64)
+    if pairs:
+        # index = even + (row step) * cr + (column step) * cc; integers from here on, so exact in float64
+        sr, sc = np.sign(dy), np.sign(dx)
+        k = np.where(sr * sc < 0, 4.0, 2.0) * N
+        cr = torch.as_tensor(np.where(sr >= 0, N, W - N), **f64)
+        cc = torch.as_tensor(np.where(sc >= 0, k, 1.0 - k), **f64)
+        idx = row[0::2] * (W - cr)
+        idx.addcmul_(row[1::2], cr).addcmul_(col[0::2], 1.0 - cc).addcmul_(col[1::2], cc).add_(base_t)
+    else:
+        idx = row.mul_(W).add_(col).add_(base_t)
+    table = _gather_table(h, 6 if pairs else 1)
+    idx = idx.long()
+    miss = np.flatnonzero(~ok)
+    if len(miss):
+        idx[:, torch.as_tensor(miss, device=dev)] = torch.as_tensor(base[miss] + H * W, device=dev)
+    return table.index_select(1, idx.view(-1)).view(J, *idx.shape).amax(1)
+
+
+def epipolar_max(h: torch.Tensor, cams, n_samples: int | None = None, step_px: float = 0.5,
+                 groups_per_pass: int | None = None) -> torch.Tensor:
+    """Max of each other view's heatmap along every pixel's (binned) epipolar line, all pairs (and groups) at once.
+
+    The fans of all ``V * (V-1)`` ordered pairs of a pass's groups are built in one batched numpy pass
+    (:func:`line_fans`), their bin lines sampled in one float64 tensor, and every line maximum and pixel lookup
+    is a gather on ``h``'s device (:func:`_line_maxima`): the same numbers as :func:`epipolar_max_per_pair` (and
+    :func:`epipolar_max_reference`), bit for bit.
+
+    Args:
+        h: (V, J, H, W) captured heatmaps, view ``u``'s in its own crop; or (B, V, J, H, W), B groups.
+        cams: V heatmap cameras (each view's camera through its crop affine, pixels = heatmap px); for a batch,
+            B sequences of V.
+        n_samples: S samples per line (default ``2 * max(H, W)``); step_px: bin width (module doc).
+        groups_per_pass: groups vectorised together (default 1 on the CPU, where one group's float64 sample
+            positions, ~13 MB at 64x64, already outgrow the caches, so larger passes are slower; 64 elsewhere).
+
+    Returns:
+        E (V, V, J, H, W), or (B, V, V, J, H, W) for a batch: ``E[v, u](x)`` = max of ``h[u]`` on the bin line of
+        pixel ``x`` of view ``v``; ``E[v, v] = h[v]``. Where ``h`` requires a gradient (and grad mode is on) the
+        per-pair implementation computes it, which carries the gradient.
+    """
+    batched = h.dim() == 5
+    B, V, J, H, W = _check(h, cams)
+    groups = cams if batched else [cams]
+    hb = h if batched else h.unsqueeze(0)
+    if h.requires_grad and torch.is_grad_enabled():     # the pass writes in place; the per-pair code has autograd
+        E = torch.stack([epipolar_max_per_pair(hb[b], groups[b], n_samples, step_px) for b in range(B)])
+        return E if batched else E[0]
+    S = n_samples or default_samples(H, W)
+    chunk = max(1, groups_per_pass or (1 if h.device.type == "cpu" else 64))
+    HW, HW1 = H * W, H * W + 1
+    pairs = [(v, u) for v in range(V) for u in range(V) if u != v]
+    P = len(pairs)
+    E = hb.new_empty(B, V * V, J, HW)
+    E[:, ::V + 1] = hb.reshape(B, V, J, HW)
+    for g0 in range(0, B if P else 0, chunk):            # one view: nothing but the diagonal
+        gs, n = groups[g0:g0 + chunk], min(chunk, B - g0)
+        bin_lines, counts, pixel_bin = line_fans([g[v] for g in gs for v, _ in pairs],
+                                                 [g[u] for g in gs for _, u in pairs], H, W, step_px)
+        view_of_fan = np.tile([u for _, u in pairs], n) + np.repeat(np.arange(n) * V, P)
+        line_max = _line_maxima(hb[g0:g0 + n].reshape(n * V, J, H, W), bin_lines,
+                                np.repeat(view_of_fan * HW1, counts), S)                              # (J, L)
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        lookup = torch.as_tensor(pixel_bin + first[:, None], device=h.device)                       # (n*P, HW)
+        for b in range(n):
+            for p, (v, u) in enumerate(pairs):
+                torch.index_select(line_max, 1, lookup[b * P + p], out=E[g0 + b, v * V + u])
+    E = E.view(B, V, V, J, H, W)
+    return E if batched else E[0]
+
+
+def epipolar_max_per_pair(h: torch.Tensor, cams: Sequence[Camera], n_samples: int | None = None,
+                          step_px: float = 0.5) -> torch.Tensor:
+    """:func:`epipolar_max` of one group, one numpy fan (:func:`line_fan`) and index array per view pair, the
+    gathers stacked: the implementation the vectorised one replaced, kept as its reference and baseline.
+    Shapes as :func:`epipolar_max` for one group."""
+    V, J, H, W = _check_group(h, cams)
     S = n_samples or default_samples(H, W)
     pairs = [(v, u) for v in range(V) for u in range(V) if u != v]
     # All V(V-1) fans go through two gathers: one over a (V*(HW+1), J) table of the heatmaps (joint-last, a
@@ -177,7 +413,7 @@ def epipolar_max_reference(h: torch.Tensor, cams: Sequence[Camera], n_samples: i
                                   step_px: float = 0.5) -> torch.Tensor:
     """:func:`epipolar_max` one pixel at a time: each pixel's line is snapped to its bin, clipped and
     sampled on its own, with a per-pixel loop (for tests and the benchmark)."""
-    V, J, H, W = _check(h, cams)
+    V, J, H, W = _check_group(h, cams)
     S = n_samples or default_samples(H, W)
     hn = h.detach().cpu().double().numpy().reshape(V, J, H * W)
     E = np.repeat(h.detach().cpu().double().numpy()[:, None], V, axis=1)

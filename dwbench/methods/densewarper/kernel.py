@@ -11,20 +11,30 @@ and with its PyTorch code elsewhere (GPU, or no C compiler): both compute the sa
   zero gradient; skipping it changes no sum but their order.
 
 The library is compiled with the system C compiler (``$CC``, default ``cc``) into
-``$DWBENCH_KERNEL_CACHE`` (default ``~/.cache/dwbench/kernels``), named by a hash of the source, the flags and
-the CPU, written atomically. ``DWBENCH_KERNEL=off`` disables it (the PyTorch code runs); :func:`status` says
-which is in use and why.
+``$DWBENCH_KERNEL_CACHE`` (else ``$XDG_CACHE_HOME/dwbench/kernels``, else ``~/.cache/dwbench/kernels``; with no
+home folder, a private temporary folder for the process), named by a hash of the source, the flags and the CPU.
+A cached library is loaded only after its SHA-256 matches the one written beside it (``.so.sha256``) once the
+library was on the disk: a truncated, empty or altered file (an interrupted copy, a full disk, a cache shared over
+NFS) is rebuilt, never handed to ``dlopen`` (where a truncated library is a SIGBUS). Builds hold an exclusive
+``flock`` on ``.lock`` in the cache folder, so processes starting together build once; the compiler's messages
+are kept in ``deform_warp-<key>.log``. ``DWBENCH_KERNEL=off`` disables the kernel (the PyTorch code runs);
+:func:`status` says which is in use and why, and where it cannot be used without being disabled, one warning
+line per process says so on stderr.
 """
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import functools
 import hashlib
 import os
 import platform
+import shutil
 import subprocess
+import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -51,33 +61,136 @@ def _cpu_fingerprint() -> str:
 
 
 def _cache_dir() -> Path:
-    return Path(os.environ.get("DWBENCH_KERNEL_CACHE") or Path.home() / ".cache" / "dwbench" / "kernels")
+    """Where built libraries are kept (module doc); a private temporary folder, with a warning, where there is
+    no home folder to keep them in."""
+    if os.environ.get("DWBENCH_KERNEL_CACHE"):
+        return Path(os.environ["DWBENCH_KERNEL_CACHE"])
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]) / "dwbench" / "kernels"
+    try:
+        return Path.home() / ".cache" / "dwbench" / "kernels"
+    except (RuntimeError, KeyError, OSError):  # no HOME and no passwd entry (a bare container, a service)
+        return _private_dir()
+
+
+@functools.lru_cache(maxsize=1)
+def _private_dir() -> Path:
+    d = Path(tempfile.mkdtemp(prefix="dwbench-kernels-"))  # mode 0700: no one else can place a library here
+    atexit.register(shutil.rmtree, d, ignore_errors=True)
+    print("dwbench: warning: no home folder to cache the compiled warp in; building it in a temporary folder "
+          "(set DWBENCH_KERNEL_CACHE to keep it)", file=sys.stderr)
+    return d
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _verified(lib_path: Path) -> bool:
+    """Whether ``lib_path`` is a whole library as built: non-empty, with the SHA-256 its sidecar records."""
+    try:
+        want = lib_path.with_name(lib_path.name + ".sha256").read_text().strip()
+        return lib_path.stat().st_size > 0 and len(want) == 64 and _sha256(lib_path) == want
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+@contextmanager
+def _build_lock(folder: Path):
+    """Exclusive ``flock`` on ``folder/.lock`` while held: one builder at a time (none on a platform without
+    ``fcntl``, where the atomic renames still keep a reader from a partial library)."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _fsynced(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _build(cc: str, lib_path: Path, log: Path) -> None:
+    """Compile ``SOURCE`` into ``lib_path`` and record its SHA-256 beside it, each renamed into place after it is
+    on the disk (library first, so a sidecar never vouches for a library that is not whole). Raises
+    ``RuntimeError`` (why, the compiler's first message line) when the compiler fails; its messages are in ``log``."""
+    with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
+        out = Path(tmp) / lib_path.name
+        proc = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(out), "-lm"], capture_output=True, text=True,
+                              errors="replace", timeout=120)
+        try:  # the compiler's warnings and errors, for whoever asks why the kernel is not used
+            if (proc.stdout + proc.stderr).strip():
+                log.write_text(proc.stdout + proc.stderr)
+            else:
+                log.unlink(missing_ok=True)
+        except OSError:
+            pass
+        if proc.returncode != 0 or not out.is_file() or out.stat().st_size == 0:
+            first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), None) or \
+                (proc.stderr.strip().splitlines() or [f"exit status {proc.returncode}"])[0]
+            raise RuntimeError(f"{cc} failed: {first.strip()[:200]} (all of it in {log})")
+        _fsynced(out)
+        side = Path(tmp) / (lib_path.name + ".sha256")
+        side.write_text(_sha256(out) + "\n")
+        _fsynced(side)
+        os.replace(out, lib_path)
+        os.replace(side, lib_path.with_name(lib_path.name + ".sha256"))
+    _fsynced(lib_path.parent)
+
+
+def _library(cc: str) -> Path:
+    """The verified library for ``cc`` in the cache, built (or rebuilt, when it fails verification) first."""
+    src = SOURCE.read_bytes()
+    key = hashlib.sha256(src + " ".join((cc,) + FLAGS).encode() + _cpu_fingerprint().encode()).hexdigest()[:16]
+    folder = _cache_dir()
+    lib_path = folder / f"deform_warp-{key}.so"
+    if _verified(lib_path):
+        return lib_path
+    folder.mkdir(parents=True, exist_ok=True)
+    with _build_lock(folder):
+        if not _verified(lib_path):  # another process may have built it while this one waited
+            _build(cc, lib_path, folder / f"deform_warp-{key}.log")
+    if not _verified(lib_path):
+        raise RuntimeError(f"the library built in {folder} does not match its checksum (is the cache folder "
+                           f"shared and being written?)")
+    return lib_path
+
+
+def _open(lib_path: Path) -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(lib_path))
+    lib.dw_forward.argtypes = _COMMON + [_F32, _F32, ctypes.c_int]
+    lib.dw_backward.argtypes = _COMMON + [_I32, _I32, _I32, ctypes.c_int, _F32, _F32, _F32, ctypes.c_int]
+    lib.dw_forward.restype = lib.dw_backward.restype = ctypes.c_int
+    return lib
 
 
 @functools.lru_cache(maxsize=None)
 def _load() -> tuple[ctypes.CDLL | None, str]:
-    """(library, "") or (None, why not)."""
+    """(library, "") or (None, why not); the first call of a process that cannot use the kernel, unless
+    ``DWBENCH_KERNEL=off`` asked for that, warns in one line on stderr."""
     if os.environ.get("DWBENCH_KERNEL", "on").lower() in ("off", "0", "no", "false"):
         return None, "disabled by DWBENCH_KERNEL"
     cc = os.environ.get("CC", "cc")
-    src = SOURCE.read_bytes()
-    key = hashlib.sha256(src + " ".join((cc,) + FLAGS).encode() + _cpu_fingerprint().encode()).hexdigest()[:16]
-    lib_path = _cache_dir() / f"deform_warp-{key}.so"
     try:
-        if not lib_path.exists():
-            lib_path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
-                out = Path(tmp) / lib_path.name
-                subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(out), "-lm"], check=True,
-                               capture_output=True, timeout=120)
-                os.replace(out, lib_path)  # atomic: concurrent builders leave one complete file
-        lib = ctypes.CDLL(str(lib_path))
-    except (OSError, subprocess.SubprocessError) as e:
-        return None, f"could not build or load {SOURCE.name} with {cc!r}: {str(e).splitlines()[0][:200]}"
-    lib.dw_forward.argtypes = _COMMON + [_F32, _F32, ctypes.c_int]
-    lib.dw_backward.argtypes = _COMMON + [_I32, _I32, _I32, ctypes.c_int, _F32, _F32, _F32, ctypes.c_int]
-    lib.dw_forward.restype = lib.dw_backward.restype = ctypes.c_int
-    return lib, ""
+        return _open(_library(cc)), ""
+    except (OSError, RuntimeError, AttributeError, subprocess.SubprocessError) as e:
+        if isinstance(e, FileNotFoundError) and e.filename == cc:
+            why = f"could not build {SOURCE.name}: no C compiler {cc!r}"
+        else:
+            why = f"could not build or load {SOURCE.name} with {cc!r}: {str(e).splitlines()[0][:300]}"
+    print(f"dwbench: warning: compiled warp unavailable ({why}); using the PyTorch path (4-5x slower training)",
+          file=sys.stderr)
+    return None, why
 
 
 def status() -> str:
@@ -133,7 +246,7 @@ class _DeformWarp(torch.autograd.Function):
         out = torch.empty(B, J, H, W, dtype=img.dtype)
         if lib.dw_forward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(wm, _F32),
                           _ptr(out, _F32), torch.get_num_threads()) != 0:
-            raise MemoryError("deform_warp: out of memory")
+            raise MemoryError(f"the compiled warp could not allocate its per-thread buffers ({B}x{J}x{H}x{W} maps)")
         ctx.save_for_backward(img, offsets, wm, dil, *tables)
         return out
 
@@ -160,9 +273,11 @@ class _DeformWarp(torch.autograd.Function):
         S = torch.empty_like(G)
         ay, ax = (act // W).to(torch.int32).contiguous(), (act % W).to(torch.int32).contiguous()
         g_off = torch.empty_like(offsets)
-        lib.dw_backward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(ay, _I32),
-                        _ptr(ax, _I32), _ptr(cnt, _I32), A, _ptr(G, _F32), _ptr(S, _F32), _ptr(g_off, _F32),
-                        torch.get_num_threads())
+        if lib.dw_backward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(ay, _I32),
+                           _ptr(ax, _I32), _ptr(cnt, _I32), A, _ptr(G, _F32), _ptr(S, _F32), _ptr(g_off, _F32),
+                           torch.get_num_threads()) != 0:
+            raise MemoryError(f"the compiled warp's backward pass could not allocate its per-thread buffers "
+                              f"({A} active pixels)")
         g_wm = torch.matmul(g_act, S.transpose(1, 2)).sum(0)                        # (J, T)
         g_weight = g_wm.view(J, D, J, 3, 3).permute(1, 0, 2, 3, 4) / D              # (D, J_out, J_in, 3, 3)
         return None, g_off, g_weight, None, None
