@@ -4,9 +4,13 @@ For every sequence of a subject in shared/data/h36m_motion, placed in the 4 real
 ``dwbench prepare motion`` places it: run the profile as the prepare pipeline does (for version 2, the keypoints
 are the decode of the rendered heatmaps in the GT crops), triangulate all four views at every frame (DLT after
 undistortion, unweighted and confidence-weighted) and Sparse interleaved input at interval 1 (last capture held),
-and score the root-relative MPJPE. Prints JSON.
+and score the root-relative MPJPE. For a profile with a systematic part, at each ``--share``: the measured share
+(mean square of the systematic part over that of the ordinary error) and the oracle, the Full DLT of the same
+detector with its systematic part removed (what a perfect refiner of each single view could reach). Prints one
+JSON line per profile and share.
 
     .venv/bin/python benchmarks/calibrate_noise.py --profile sb-like
+    .venv/bin/python benchmarks/calibrate_noise.py --profile sb-systematic --share 0 --share 0.25 --share 0.5
     .venv/bin/python benchmarks/calibrate_noise.py --quick          # CI smoke run: 300 frames per sequence
 """
 
@@ -24,7 +28,8 @@ from dwbench.data.heatmaps import DEFAULT_TRUNCATE, crop_boxes, default_sigma, h
 from dwbench.data.motion import motion_sequences
 from dwbench.data.prepare import gt_keypoints
 from dwbench.data.specs import skeleton
-from dwbench.data.synthetic import canonical_profile, list_profiles, profile_params, read_out, sequence_seed, simulate
+from dwbench.data.synthetic import (canonical_profile, list_profiles, profile_params, read_out, sequence_seed, simulate,
+                                    systematic_share)
 from dwbench.geometry.triangulation import triangulate_cameras
 from dwbench.methods.observations import capture_keypoints, views_at_frames
 from dwbench.schedule import make_schedule
@@ -76,12 +81,13 @@ def sparse_keypoints(kp: np.ndarray, conf: np.ndarray, interval: int, fps: float
 
 def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int | None = None,
               motion: Path = MOTION, size: int = 64, truncate: float | None = DEFAULT_TRUNCATE,
-              only_actions: tuple[str, ...] = ()) -> dict:
+              only_actions: tuple[str, ...] = (), share: float | None = None) -> dict:
     """Measure a profile on ``subject``'s motion placed in the Human3.6M rig exactly as ``dwbench prepare motion``
     does (GT crops, ``size`` px heatmaps, default sigma, ``truncate``): the keypoints and confidences measured are
     the ones a store holds (for version 2 the decode of the rendered heatmaps, :func:`read_out`)."""
     name = canonical_profile(profile)
     params = profile_params(name)
+    share = systematic_share(name, share)
     names = skeleton().names
     unit_heads = [names.index(pairs[0][0]) for pairs in params["swaps"]["units"].values()]
     out_joints = [names.index(n) for n in params["outliers"]["joints"]]
@@ -89,6 +95,7 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
     per_action: dict[str, dict[str, list[np.ndarray]]] = {}
     err2d, acfs, weights, gross_near, ratio_at_truth = [], [], [], [], []
     swap_events = swap_frames = out_events = out_frames = 0
+    sys_ms = ord_ms = 0.0
     n_frames_total = 0
     t0 = time.perf_counter()
     for seq in motion_sequences(motion, [subject], max_frames=max_frames):
@@ -97,13 +104,22 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
         X, cams, fps = seq.gt3d, seq.cameras, seq.fps
         gt2d = gt_keypoints(seq).astype(np.float64)
         det = simulate(gt2d, cams, params, sequence_seed(name, seed, seq.name), fps=fps, action=seq.action,
-                       gt3d=X)
+                       gt3d=X, share=share)
         kp, conf = det.keypoints, det.confidence
+        affine = heatmap_affines(*crop_boxes(gt2d), size)
         if int(params.get("model", 1)) >= 2:
-            affine = heatmap_affines(*crop_boxes(gt2d), size)
             kp, conf, _ = read_out(det.modes, affine, size, default_sigma(size), truncate)
             kp, conf = kp.astype(np.float64), conf.astype(np.float64)
-        rows = per_action.setdefault(seq.action, {"full": [], "full_w": [], "sparse": [], "sparse_w": []})
+        rows = per_action.setdefault(seq.action, {"full": [], "full_w": [], "sparse": [], "sparse_w": [],
+                                                  "oracle": []})
+        if share is not None:
+            ok = ~(det.swapped | det.outlier)
+            sys_ms += float((det.systematic[ok] ** 2).sum())
+            ord_ms += float((det.ordinary[ok] ** 2).sum())
+            clean = simulate(gt2d, cams, params, sequence_seed(name, seed, seq.name), fps=fps, action=seq.action,
+                             gt3d=X, share=share, systematic_removed=True)
+            kp_o, _, _ = read_out(clean.modes, affine, size, default_sigma(size), truncate)
+            rows["oracle"].append(root_relative_mpjpe(triangulate_cameras(cams, kp_o.astype(np.float64)), X))
         rows["full"].append(root_relative_mpjpe(triangulate_cameras(cams, kp), X))
         rows["full_w"].append(root_relative_mpjpe(triangulate_cameras(cams, kp, conf), X))
         uv, cf, frames = sparse_keypoints(kp, conf, 1, fps)
@@ -130,7 +146,9 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
     rho, tau = fit_ar1_plus_white(acf, 50.0)
     e2d = np.concatenate(err2d)
 
-    def score(kind: str) -> dict:
+    def score(kind: str) -> dict | None:
+        if not all(r[kind] for r in per_action.values()):
+            return None
         means = {a: float(np.nanmean(np.concatenate(r[kind]))) for a, r in per_action.items()}
         return {"avg": round(float(np.mean(list(means.values()))), 2),
                 "all": round(float(np.nanmean(np.concatenate([np.concatenate(r[kind])
@@ -139,7 +157,8 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
 
     ratios = np.concatenate(ratio_at_truth) if ratio_at_truth else np.zeros(0)
     return {
-        "profile": name, "subject": subject, "seed": seed, "frames": n_frames_total,
+        "profile": name, "share": share, "subject": subject, "seed": seed, "frames": n_frames_total,
+        "systematic_share_measured": sys_ms / ord_ms if ord_ms else None,
         "frames_per_sequence": max_frames, "n_sequences": len(weights),
         "mean_2d_error_px": float(e2d.mean()), "median_2d_error_px": float(np.median(e2d)),
         "gross_within_2sigma_fraction": float(np.concatenate(gross_near).mean()) if gross_near else None,
@@ -154,7 +173,8 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
                      "frame_fraction": out_frames / (n_frames_total * V * len(out_joints)),
                      "mean_duration_frames": out_frames / max(out_events, 1)},
         "mpjpe_root_relative_mm": {"full_unweighted": score("full"), "full_weighted": score("full_w"),
-                                   "sparse_k1_unweighted": score("sparse"), "sparse_k1_weighted": score("sparse_w")},
+                                   "sparse_k1_unweighted": score("sparse"), "sparse_k1_weighted": score("sparse_w"),
+                                   "full_unweighted_systematic_removed": score("oracle")},
         "seconds": time.perf_counter() - t0,
     }
 
@@ -167,13 +187,17 @@ def calibrate(profile: str, subject: str = "S9", seed: int = 0, max_frames: int 
 @click.option("--seed", type=int, default=0)
 @click.option("--action", "only_actions", multiple=True, help="measure these actions only (calibration work)")
 @click.option("--motion", type=click.Path(path_type=Path), default=MOTION)
-def main(profiles, quick, frames, subject, seed, only_actions, motion):
+@click.option("--share", "shares", type=click.FloatRange(0, 1), multiple=True,
+              help="systematic share(s) of a profile that has one (default: the profile's)")
+def main(profiles, quick, frames, subject, seed, only_actions, motion, shares):
     if not (motion / f"{subject}.npz").exists():
         sys.exit(f"no motion for {subject} under {motion}")
     n = 300 if quick else frames
     profiles = profiles or [q for q in list_profiles() if "@" not in q]
-    results = [calibrate(p, subject, seed, n, motion, only_actions=tuple(only_actions)) for p in profiles]
-    print(json.dumps(results if len(results) > 1 else results[0], indent=2))
+    runs = [(p, sh) for p in profiles for sh in (shares if shares and systematic_share(p) is not None else [None])]
+    for p, sh in runs:   # one JSON document per line as each finishes (a full subject takes minutes)
+        print(json.dumps(calibrate(p, subject, seed, n, motion, only_actions=tuple(only_actions), share=sh)),
+              flush=True)
 
 
 if __name__ == "__main__":

@@ -308,3 +308,78 @@ profiles:
       sparse_k1_unweighted_mm: 36.86
       sparse_k1_weighted_mm: 35.99
       full_dlt_unweighted_per_action_mm: {Directions: 42.4, Eating: 31.9, Greeting: 40.0, Phoning: 32.9, Photo: 37.5, Posing: 36.5, Purchases: 31.7, Sitting: 27.6, SittingDown: 23.9, Waiting: 38.4, WalkDog: 36.5, WalkTogether: 38.5, Walking: 40.0}
+
+  sb-systematic@1:
+    description: >-
+      sb-like@2 with a declared systematic share: every parameter and every random draw of sb-like@2 (`base`),
+      and the ordinary error of each view, joint and coordinate split into sigma x (sqrt(share) x g + sqrt(1 -
+      share) x noise), where noise is sb-like@2's unit-variance AR(1) + white draw and g is a deterministic,
+      smooth function of what a detector sees: the joint, the view, and the 2D pose around the joint in its
+      crop (the vectors from the joint to its context joints, in boxes). g is the same function for every
+      subject, sequence and seed (its coefficients come from `detector_seed`, the detector's fixed "weights"),
+      so a network can learn it from S1, S5-S8 and meet it again on S9. share 0 is sb-like@2 bit for bit (same
+      draws, g multiplied by 0); gross failures (swaps, outliers) and the heatmap's shape are sb-like@2's.
+      The keypoint is the decode of the rendered heatmap and the confidence its peak, as in sb-like@2.
+    model: 2
+    base: sb-like@2
+    systematic:
+      share: 0.5            # default of `synthetic:sb-systematic`; `,share=S` with S in [0, 1] selects another
+      detector_seed: 0      # the detector's coefficients: fixed, independent of the user's seed
+      # g = b[v, j] + sum_k W[v, j, k] sqrt(2) cos(Omega[j, k] . z + beta[j, k]), z = (uv[context] - uv[j]) / box.
+      # Per coordinate, b carries `bias_fraction` of g's mean square (a fixed offset of random direction per view
+      # and joint: a joint definition that differs from the mocap marker's, seen from that camera) and the
+      # pose-dependent sum the rest (in expectation over the phases: limb directions and foreshortening pull the
+      # answer toward the poses the detector was trained on).
+      bias_fraction: 0.5
+      features: 16          # K random Fourier features per joint
+      length_scale_box: 0.15   # of Omega's spectrum: a context vector moving 0.15 box changes g by O(1)
+      context:              # the joints whose image positions, relative to the joint's, g reads
+        pelvis: [r_hip, l_hip, spine]
+        r_hip: [pelvis, r_knee, l_hip]
+        r_knee: [r_hip, r_ankle, pelvis]
+        r_ankle: [r_knee, r_hip, l_ankle]
+        l_hip: [pelvis, l_knee, r_hip]
+        l_knee: [l_hip, l_ankle, pelvis]
+        l_ankle: [l_knee, l_hip, r_ankle]
+        spine: [pelvis, thorax, r_hip]
+        thorax: [spine, neck_nose, l_shoulder]
+        neck_nose: [thorax, head, r_shoulder]
+        head: [neck_nose, thorax, l_shoulder]
+        l_shoulder: [thorax, l_elbow, r_shoulder]
+        l_elbow: [l_shoulder, l_wrist, thorax]
+        l_wrist: [l_elbow, l_shoulder, thorax]
+        r_shoulder: [thorax, r_elbow, l_shoulder]
+        r_elbow: [r_shoulder, r_wrist, thorax]
+        r_wrist: [r_elbow, r_shoulder, thorax]
+    # Measured by benchmarks/calibrate_noise.py --profile sb-systematic --share 0.25 --share 0.5 --share 1 (seed 0,
+    # all 26 S9 sequences placed as `dwbench prepare motion` places them, 59,527 frames, 4 real cameras, 64 px
+    # heatmaps cut at 3 sigma, GT crops; keypoints = the decode of the rendered heatmaps), root-relative MPJPE,
+    # average of the action means. No rescaling was needed: every share keeps sb-like@2's mean square, and the
+    # unweighted Full DLT stays within 0.1 mm of sb-like@2's 27.49. share 0 is sb-like@2 itself (tested bit for
+    # bit). `systematic_share_measured`: mean square of the systematic part over that of the ordinary error,
+    # outside gross failures. `oracle_full_dlt_unweighted_mm`: the same detector with its systematic part removed
+    # (the random part kept at its sqrt(1 - share) scale), what a perfect refiner of each single view could reach;
+    # the gross failures (swaps, outliers) are not systematic and stay.
+    calibration:
+      subject: S9
+      seed: 0
+      frames: 59527
+      swap_events_per_s_per_view_unit: 0.035
+      outlier_events_per_s_per_view_joint: 0.073
+      shares:
+        0.25: {systematic_share_measured: 0.261, mean_2d_error_px: 4.32, median_2d_error_px: 2.57,
+               correlated_fraction: 0.78, tau_ms: 493, full_dlt_unweighted_mm: 27.48, full_dlt_weighted_mm: 26.62,
+               sparse_k1_unweighted_mm: 29.91, sparse_k1_weighted_mm: 29.28, oracle_full_dlt_unweighted_mm: 25.48}
+        0.5: {systematic_share_measured: 0.515, mean_2d_error_px: 4.35, median_2d_error_px: 2.59,
+              correlated_fraction: 0.85, tau_ms: 765, full_dlt_unweighted_mm: 27.40, full_dlt_weighted_mm: 26.59,
+              sparse_k1_unweighted_mm: 29.88, sparse_k1_weighted_mm: 29.21, oracle_full_dlt_unweighted_mm: 23.12}
+        1.0: {systematic_share_measured: 1.0, mean_2d_error_px: 4.44, median_2d_error_px: 2.71,
+              correlated_fraction: 0.99, tau_ms: 2229, full_dlt_unweighted_mm: 27.49, full_dlt_weighted_mm: 26.64,
+              sparse_k1_unweighted_mm: 30.10, sparse_k1_weighted_mm: 29.18, oracle_full_dlt_unweighted_mm: 13.84}
+      full_dlt_unweighted_per_action_mm_share_0.5: {Directions: 25.1, Eating: 17.9, Greeting: 50.1, Phoning: 18.2,
+                                                    Photo: 21.2, Posing: 21.3, Purchases: 17.8, Sitting: 13.6,
+                                                    SittingDown: 58.3, Waiting: 48.9, WalkDog: 19.9,
+                                                    WalkTogether: 21.2, Walking: 22.8}
+      oracle_per_action_mm_share_0.5: {Directions: 20.3, Eating: 13.8, Greeting: 45.6, Phoning: 13.8, Photo: 16.6,
+                                       Posing: 16.5, Purchases: 13.4, Sitting: 10.0, SittingDown: 56.1, Waiting: 44.8,
+                                       WalkDog: 15.8, WalkTogether: 16.2, Walking: 17.6}

@@ -249,7 +249,8 @@ def _prepare_options(f):
                      show_default=True, help="Store Gaussian parameters (rendered on read), dense float16 "
                      "heatmaps, or none.")(f)
     f = click.option("--source", "sources", multiple=True, default=("gt",), show_default=True,
-                     help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N], or one the data provides.")(f)
+                     help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N][,share=S] (S in [0, 1]: the "
+                     "systematic share of sb-systematic's error), or one the data provides.")(f)
     f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
     f = click.option("--overwrite", is_flag=True, help="Replace a file at --out that is not a dwbench store (an "
                      "existing store is replaced anyway; an input never is).")(f)
@@ -271,7 +272,8 @@ def _build_options(opts: dict) -> dict:
 @cli.group("prepare", epilog="""\b
 Examples:
   dwbench prepare sample --out runs/sample.h5 --source gt --source synthetic:sb-like
-  dwbench prepare motion --motion-dir ../shared/data/h36m_motion --source synthetic:sb-like --out runs/motion.h5""")
+  dwbench prepare motion --motion-dir ../shared/data/h36m_motion --source synthetic:sb-like --out runs/motion.h5
+  dwbench prepare sample --out runs/sys.h5 --source synthetic:sb-systematic,share=0.25""")
 def prepare_group():
     """Turn a dataset into a dwbench store (HDF5; see data_specs/store.md).
 

@@ -42,18 +42,25 @@ _NOT_CODE = {"reproduce.yaml", "paper_results.yaml"}
 
 @functools.lru_cache(maxsize=1)
 def code_hash() -> str:
-    """Hash of what computes results: every ``.py`` file of the dwbench package and its resources (data specs,
-    the embedded sample), by relative path and content. Unlike :func:`git_hash` it does not change when only the
-    README, the tests or the changelog do, so a sweep keeps its finished cells across such commits."""
+    """Hash of what computes results: every ``.py`` and ``.c`` file of the dwbench package (the compiled kernels'
+    sources are code too) and its resources (data specs, the embedded sample), by relative path and content.
+    Unlike :func:`git_hash` it does not change when only the README, the tests or the changelog do, so a sweep
+    keeps its finished cells across such commits."""
     pkg = Path(__file__).resolve().parent
-    files = sorted(p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts)
+    h = hashlib.sha256()
+    for p in code_files():
+        h.update(str(p.relative_to(pkg)).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def code_files() -> list[Path]:
+    """The files :func:`code_hash` reads, in its order."""
+    pkg = Path(__file__).resolve().parent
+    files = sorted(p for ext in ("*.py", "*.c") for p in pkg.rglob(ext) if "__pycache__" not in p.parts)
     # resources/data_specs is a link to the repository's data_specs/: walk through it
     for folder, _, names in sorted(os.walk(pkg / "resources", followlinks=True)):
         files += sorted(Path(folder) / n for n in names if n not in _NOT_CODE)
-    h = hashlib.sha256()
-    for p in files:
-        h.update(str(p.relative_to(pkg)).encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()[:16]
+    return files
 
 
 def file_hash(path: str | os.PathLike, algo: str = "sha256", chunk: int = 1 << 20) -> str:

@@ -245,13 +245,16 @@ def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, pro
 
 
 def _source_profile(seq, source: str) -> str | None:
-    """The versioned detector profile behind a synthetic source (``synthetic:sb-like@2``), None for others.
+    """The versioned detector profile behind a synthetic source (``synthetic:sb-like@2``, with its share for a
+    profile that has one: ``synthetic:sb-systematic@1,share=0.25``), None for others.
     Stores written before profiles had versions recorded the bare name: that was version 1."""
     attrs = seq.source_attrs(source)
     profile = attrs.get("profile")
     if attrs.get("kind") != "synthetic" or not isinstance(profile, str):
         return None
-    return profile if "@" in profile else f"{profile}@{int(attrs.get('version', 1))}"
+    versioned = profile if "@" in profile else f"{profile}@{int(attrs.get('version', 1))}"
+    # each systematic share is a detector of its own: its runs get a section of their own
+    return versioned if attrs.get("share") is None else f"{versioned},share={float(attrs['share']):g}"
 
 
 def method_options(pairs: list[str] | tuple[str, ...] = (), **named: Any) -> dict[str, Any]:

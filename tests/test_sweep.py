@@ -241,6 +241,8 @@ def test_cell_hashes_follow_the_code_not_the_commit(store, tmp_path, monkeypatch
     monkeypatch.setattr(sweep.plan, "code_hash", lambda: "other-code")     # a change to dwbench's source
     assert not set(c.hash for c in plan_sweep(config, tmp_path / "o").cells) & set(before)
     assert prov.code_hash() == prov.code_hash() and len(prov.code_hash()) == 16
+    # the compiled kernel's source computes results too: a fix to it must invalidate finished cells
+    assert any(p.name == "deform_warp.c" for p in prov.code_files())
 
 
 def _sweep_cli(cfg: Path, out: Path) -> subprocess.CompletedProcess:

@@ -74,7 +74,8 @@ def test_profiles_listed_and_documented():
 
 # The published profiles are frozen (noise-profiles.md): a change to their parameters must be a new profile.
 FROZEN = {"sb-like@1": "4a639ad6bcabcfc9", "cpn-like@1": "923b85770ad4d621",
-          "sb-like@2": "e78461f1d5a275fa", "cpn-like@2": "8432eb6d6aada3b7"}
+          "sb-like@2": "e78461f1d5a275fa", "cpn-like@2": "8432eb6d6aada3b7",
+          "sb-systematic@1": "8d17f516088df4a6"}
 
 
 def test_published_profiles_frozen():

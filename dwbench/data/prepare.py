@@ -41,8 +41,10 @@ def parse_source(source: str) -> tuple[str, str, dict]:
     """Split a 2D-source string into (store name, kind, options).
 
     ``"gt"`` -> ``("gt", "gt", {})``; ``"synthetic:sb-like,seed=3"`` -> ``("synthetic:sb-like,seed=3",
-    "synthetic", {"profile": "sb-like", "seed": 3})``; ``"heatmaps:PATH"`` -> ``("heatmaps:<file stem>",
-    "heatmaps", {"path": PATH})``; anything else is a source a converter read (``"cpn"``).
+    "synthetic", {"profile": "sb-like", "seed": 3})``; ``"synthetic:sb-systematic,share=0.25"`` -> its
+    options with ``"share": 0.25`` (profiles with a systematic part only); ``"heatmaps:PATH"`` ->
+    ``("heatmaps:<file stem>", "heatmaps", {"path": PATH})``; anything else is a source a converter read
+    (``"cpn"``).
     """
     source = source.strip().replace(" ", "")
     if not source:
@@ -52,18 +54,35 @@ def parse_source(source: str) -> tuple[str, str, dict]:
     if source.startswith("synthetic:"):
         profile, *opts = source[len("synthetic:"):].split(",")
         options: dict = {"profile": profile}
-        for o in opts:
-            key, _, value = o.partition("=")
-            if key != "seed" or not value.lstrip("-").isdigit():
-                raise DwbenchError(f"source {source!r}: the only option is seed=N, got {o!r}")
-            options["seed"] = int(value)
         if not profile:
             raise DwbenchError(f"source {source!r}: name a profile, e.g. synthetic:sb-like")
+        for o in opts:
+            key, _, value = o.partition("=")
+            if key == "seed" and value.lstrip("-").isdigit():
+                options["seed"] = int(value)
+            elif key == "share":
+                options["share"] = _share(source, value)
+            else:
+                raise DwbenchError(f"source {source!r}: the options are seed=N and share=S (profiles with a "
+                                   f"systematic part), got {o!r}")
+        if "share" in options:
+            from .synthetic import systematic_share
+            systematic_share(profile, options["share"])
         return source, "synthetic", options
     if source.startswith("heatmaps:"):
         path = Path(source[len("heatmaps:"):])
         return f"heatmaps:{path.stem}", "heatmaps", {"path": path}
     return source, "given", {}
+
+
+def _share(source: str, value: str) -> float:
+    try:
+        share = float(value)
+    except ValueError:
+        share = float("nan")
+    if not 0.0 <= share <= 1.0:   # NaN fails too
+        raise DwbenchError(f"source {source!r}: share must be a number in [0, 1], got {value!r}")
+    return share
 
 
 @functools.lru_cache(maxsize=2)
@@ -112,7 +131,7 @@ def make_source(seq: SequenceData, source: str, gt2d: np.ndarray, seed: int) -> 
             raise DwbenchError(f"source {source!r}: synthetic 2D sources are not available in this build "
                                f"(dwbench.data.synthetic is missing)") from None
         src = synthesize(gt2d, seq.cameras, opts["profile"], seed=opts.get("seed", seed), key=seq.name,
-                         fps=seq.fps, gt3d=seq.gt3d)
+                         fps=seq.fps, gt3d=seq.gt3d, share=opts.get("share"))
         src.attrs = {"kind": "synthetic", "profile": opts["profile"], "seed": opts.get("seed", seed),
                      **(src.attrs or {})}
         return src

@@ -92,8 +92,39 @@ def profile_version(name: str) -> int:
 
 
 def profile_params(name: str) -> dict:
-    """A copy of profile ``name``'s parameters from ``data_specs/noise_profiles.yaml``."""
-    return copy.deepcopy(_profiles()[canonical_profile(name)])
+    """A copy of profile ``name``'s parameters from ``data_specs/noise_profiles.yaml``; a profile with a
+    ``base`` starts from the base profile's parameters and overrides them."""
+    own = copy.deepcopy(_profiles()[canonical_profile(name)])
+    base = own.get("base")
+    if base is None:
+        return own
+    return {**profile_params(base), **own}
+
+
+def draws_profile(name: str) -> str:
+    """The profile whose random draws ``name`` uses: its ``base`` where it has one (so that
+    ``sb-systematic`` at share 0 is ``sb-like@2`` bit for bit), else itself."""
+    own = _profiles()[canonical_profile(name)]
+    return draws_profile(own["base"]) if own.get("base") else canonical_profile(name)
+
+
+def systematic_share(name: str, share: float | None = None) -> float | None:
+    """The systematic share of profile ``name``: ``share`` checked against [0, 1], or the profile's default;
+    None for a profile without a systematic part (where giving a share is refused)."""
+    sysp = profile_params(name).get("systematic")
+    if sysp is None:
+        if share is not None:
+            raise DwbenchError(f"synthetic profile {name!r} has no systematic part: share= is for "
+                               f"{', '.join(p for p in list_profiles() if _has_systematic(p))}")
+        return None
+    s = float(sysp["share"]) if share is None else float(share)
+    if not (0.0 <= s <= 1.0):
+        raise DwbenchError(f"synthetic profile {name!r}: share must be in [0, 1], got {share!r}")
+    return s
+
+
+def _has_systematic(name: str) -> bool:
+    return "systematic" in profile_params(name)
 
 
 def sequence_seed(profile: str, seed: int, key: str) -> np.random.SeedSequence:
@@ -101,8 +132,9 @@ def sequence_seed(profile: str, seed: int, key: str) -> np.random.SeedSequence:
     a sequence gets the same noise whatever else is prepared with it.
 
     Version 1 hashes the bare profile name (as it did when it was the only version), later versions their
-    versioned name, so ``sb-like@1`` reproduces the stores written before versions existed."""
-    name = canonical_profile(profile)
+    versioned name, so ``sb-like@1`` reproduces the stores written before versions existed. A profile with a
+    ``base`` draws its base's numbers (:func:`draws_profile`)."""
+    name = draws_profile(profile)
     base, version = _split_version(name)
     text = f"dwbench-synthetic\0{base if version == 1 else name}\0{int(seed)}\0{key}"
     return np.random.SeedSequence(int.from_bytes(hashlib.sha256(text.encode()).digest()[:16], "little"))
@@ -183,6 +215,46 @@ def _hazard(rate_per_s: float, fps: float, modulation: np.ndarray) -> np.ndarray
     return np.clip(rate_per_s / fps * m, 0.0, 0.5)
 
 
+def systematic_field(gt: np.ndarray, box: np.ndarray, systematic: dict, names: tuple[str, ...]) -> np.ndarray:
+    """The detector's systematic error in units of its ordinary sigma: a deterministic, smooth function of what
+    it sees (the joint, the view, and the 2D pose around the joint), the same for every subject and seed.
+
+    ``g[v, t, j] = b[v, j] + sum_k W[v, j, k] sqrt(2) cos(Omega[j, k] . z[v, t, j] + beta[j, k])`` with
+    ``z = (gt[context of j] - gt[j]) / box`` (the context joints' positions relative to the joint, in boxes,
+    so the crop scale does not matter). ``b`` has a fixed magnitude (``bias_fraction`` of the mean square per
+    coordinate) and a random direction per view and joint; ``W`` carries the rest of the unit mean square in
+    expectation over the phases ``beta``; ``Omega`` is Gaussian with scale ``1 / length_scale_box``. The
+    coefficients come from ``detector_seed`` (per view from its own stream, so view v's function does not
+    depend on how many views the rig has).
+
+    Args:
+        gt: (V, T, J, 2) px GT joints in each image; box: (V, T) px box sides.
+        systematic: the profile's ``systematic`` section; names: the J joint names.
+
+    Returns:
+        (V, T, J, 2) float64, mean square about 1 per coordinate.
+    """
+    V, T, J, _ = gt.shape
+    ctx_names = systematic["context"]
+    ctx = np.array([[_joint_index(names, c) for c in ctx_names[n]] for n in names])          # (J, C)
+    C, K = ctx.shape[1], int(systematic["features"])
+    frac = float(systematic["bias_fraction"])
+    seed = int(systematic["detector_seed"])
+    shared = np.random.default_rng(np.random.SeedSequence([seed, 0]))
+    omega = shared.standard_normal((J, K, C, 2)) / float(systematic["length_scale_box"])
+    beta = shared.uniform(0.0, 2 * np.pi, (J, K))
+    z = (gt[:, :, ctx] - gt[:, :, :, None]) / box[:, :, None, None, None]                    # (V, T, J, C, 2)
+    feats = np.sqrt(2.0) * np.cos(np.einsum("vtjcd,jkcd->vtjk", z, omega) + beta)            # (V, T, J, K)
+    out = np.empty((V, T, J, 2))
+    for v in range(V):
+        r = np.random.default_rng(np.random.SeedSequence([seed, 1, v]))
+        ang = r.uniform(0.0, 2 * np.pi, J)
+        bias = np.sqrt(2.0 * frac) * np.stack([np.cos(ang), np.sin(ang)], -1)               # (J, 2)
+        w = r.standard_normal((J, K, 2)) * np.sqrt((1.0 - frac) / K)
+        out[v] = bias + np.einsum("tjk,jkd->tjd", feats[v], w)
+    return out
+
+
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
@@ -202,6 +274,7 @@ class Detections:
         outlier: (V, T, J) bool, joint displaced far from its position.
         occlusion: (V, T, J) self-occlusion in [0, 1].
         box_px: (V, T) the person's box side, px.
+        systematic: (V, T, J, 2) px, the systematic part of ``ordinary`` (zero for profiles without one).
     """
 
     keypoints: np.ndarray
@@ -212,6 +285,7 @@ class Detections:
     outlier: np.ndarray
     occlusion: np.ndarray
     box_px: np.ndarray
+    systematic: np.ndarray | None = None
 
 
 def _joint_index(names: tuple[str, ...], name: str) -> int:
@@ -262,7 +336,8 @@ def _occlusion(gt_keypoints, cameras, gt3d, capsules) -> np.ndarray:
 
 def simulate(gt_keypoints: np.ndarray, cameras: list[Camera], params: dict, rng_seed: np.random.SeedSequence,
              *, fps: float, action: str | None = None, gt3d: np.ndarray | None = None,
-             error_seed: np.random.SeedSequence | None = None) -> Detections:
+             error_seed: np.random.SeedSequence | None = None, share: float | None = None,
+             systematic_removed: bool = False) -> Detections:
     """Run a synthetic detector with explicit parameters.
 
     Args:
@@ -278,6 +353,10 @@ def simulate(gt_keypoints: np.ndarray, cameras: list[Camera], params: dict, rng_
         error_seed: version 2 only: draw the errors (ordinary error, swaps, outliers) from this seed instead
             of ``rng_seed``'s, keeping every draw of the heatmap's shape (for the test that the confidence does
             not depend on the errors).
+        share: for a profile with a ``systematic`` section, the share of the ordinary error's mean square that
+            is systematic (default: the profile's).
+        systematic_removed: leave the systematic part out (its random part keeps the ``sqrt(1 - share)``
+            scale): the oracle of a perfect refiner of each view, for calibration.
     """
     gt = np.asarray(gt_keypoints, dtype=np.float64)
     if gt.ndim != 4 or gt.shape[-1] != 2:
@@ -296,7 +375,9 @@ def simulate(gt_keypoints: np.ndarray, cameras: list[Camera], params: dict, rng_
         raise DwbenchError(f"fps must be positive, got {fps}")
     if int(params.get("model", 1)) == 2:
         return _simulate_v2(gt, cameras, params, rng_seed, fps=fps, action=action, gt3d=gt3d,
-                            error_seed=error_seed)
+                            error_seed=error_seed, share=share, systematic_removed=systematic_removed)
+    if share is not None or "systematic" in params:
+        raise DwbenchError("a systematic share needs a version-2 profile (model: 2)")
     return _simulate_v1(gt, cameras, params, rng_seed, fps=fps, action=action, gt3d=gt3d)
 
 
@@ -458,7 +539,8 @@ def image_speed(gt: np.ndarray, box: np.ndarray, fps: float) -> np.ndarray:
     return d * fps / box[..., None]
 
 
-def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed=None) -> Detections:
+def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed=None, share=None,
+                 systematic_removed=False) -> Detections:
     """Version 2: every part of the heatmap follows from causes a detector can see; the errors do not reach it.
 
     * Causes, per view, frame and joint: self-occlusion, the closeness of the confusable limb (``proximity``),
@@ -466,7 +548,9 @@ def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed
       action (through the gross-failure rates).
     * Errors: ordinary error as in version 1 (its sigma also grows with blur); swaps (more likely while the
       limbs are close) put the main mode on the other limb; outliers (more likely while occluded) put it far
-      from the joint.
+      from the joint. A profile with a ``systematic`` section splits the ordinary error into
+      ``sigma (sqrt(share) g + sqrt(1 - share) noise)`` with g the detector's :func:`systematic_field` (no
+      random draw: the draws, hence share 0, are the base profile's).
     * The main mode's amplitude (what the decoded peak, the confidence, will be) is a noisy logistic function
       of the causes alone, its width grows as it falls. The *rival* mode of a swap-unit joint sits at the other
       hypothesis (the partner limb; the true joint during a swap) with ``rival_ratio`` x proximity x a uniform
@@ -501,8 +585,16 @@ def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed
     nominal = float(params["sigma_box"]) * box[..., None]                      # (V, T, 1) px
     sigma = nominal * joint_scale * (1.0 + float(params["occlusion_gain"]) * occ) \
         * (1.0 + float(params["blur_gain"]) * blur)
-    ordinary = sigma[..., None] * causal_mixed_noise(error_draws, (V,), T, (J, 2), n_tau,
-                                                     params["correlated_fraction"])
+    noise = causal_mixed_noise(error_draws, (V,), T, (J, 2), n_tau, params["correlated_fraction"])
+    systematic = np.zeros_like(noise)
+    if "systematic" in params:
+        s = float(params["systematic"]["share"] if share is None else share)
+        g = systematic_field(gt, box, params["systematic"], names)
+        systematic = sigma[..., None] * (0.0 if systematic_removed else np.sqrt(s)) * g
+        noise = np.sqrt(1.0 - s) * noise
+    elif share is not None:
+        raise DwbenchError("this profile has no systematic part to give a share of")
+    ordinary = sigma[..., None] * noise + systematic
 
     sw = params["swaps"]
     swapped = np.zeros((V, T, J), dtype=bool)
@@ -570,7 +662,7 @@ def _simulate_v2(gt, cameras, params, rng_seed, *, fps, action, gt3d, error_seed
     modes[..., 1, 2] = float(md["second_sigma_scale"])
     modes[..., 1, 3] = ratio2 * amp
     return Detections(keypoints=main, confidence=amp, modes=modes, ordinary=ordinary, swapped=swapped,
-                      outlier=outlier, occlusion=occ, box_px=box)
+                      outlier=outlier, occlusion=occ, box_px=box, systematic=systematic)
 
 
 def read_out(modes: np.ndarray, affine: np.ndarray, size: int, sigma: float,
@@ -610,7 +702,8 @@ def action_of_key(key: str) -> str | None:
 
 
 def synthesize(gt_keypoints: np.ndarray, cameras: list[Camera], profile: str, *, seed: int, key: str,
-               fps: float, gt3d: np.ndarray | None = None, action: str | None = None) -> Source2D:
+               fps: float, gt3d: np.ndarray | None = None, action: str | None = None,
+               share: float | None = None) -> Source2D:
     """A synthetic 2D source for one sequence.
 
     Args:
@@ -622,18 +715,24 @@ def synthesize(gt_keypoints: np.ndarray, cameras: list[Camera], profile: str, *,
         fps: frame rate, Hz.
         gt3d: optional (T, J, 3) mm world frame, for self-occlusion (recommended).
         action: canonical action (default: parsed from ``key``), for the per-action gross-failure rates.
+        share: the systematic share of a profile that has one (``sb-systematic``; default: the profile's).
 
     Returns:
         :class:`Source2D` with keypoints (V, T, J, 2) float32 px, confidence (V, T, J) float32 in [0, 1],
         modes (V, T, J, 2, 4) float32 ``[x_px, y_px, sigma_scale, amplitude]`` and
-        ``attrs = {"profile": "synthetic:sb-like@2", "seed": ..., "version": 2}``. From version 2 on,
+        ``attrs = {"profile": "synthetic:sb-like@2", "seed": ..., "version": 2}`` (and ``"share"`` for a
+        profile with a systematic part). From version 2 on,
         ``answer_is_heatmap`` is set: the keypoints and confidences here are the modes' centres and amplitudes
         until the crop is known, and the prepare pipeline replaces them by :func:`read_out`.
     """
     name = canonical_profile(profile)
     params = profile_params(name)
+    share = systematic_share(name, share)
     det = simulate(gt_keypoints, cameras, params, sequence_seed(name, seed, key), fps=fps,
-                   action=action or action_of_key(key), gt3d=gt3d)
+                   action=action or action_of_key(key), gt3d=gt3d, share=share)
+    attrs = {"profile": PREFIX + name, "seed": int(seed), "version": profile_version(name)}
+    if share is not None:
+        attrs["share"] = share
     return Source2D(keypoints=det.keypoints.astype(np.float32), confidence=det.confidence.astype(np.float32),
                     modes=det.modes.astype(np.float32), answer_is_heatmap=int(params.get("model", 1)) >= 2,
-                    attrs={"profile": PREFIX + name, "seed": int(seed), "version": profile_version(name)})
+                    attrs=attrs)

@@ -187,7 +187,7 @@ def source_title(source: str) -> str:
 
 
 #: The real detector a synthetic profile stands in for: its paper rows go beside the profile's runs.
-_STANDS_IN_FOR = {"sb-like": "sb", "cpn-like": "cpn"}
+_STANDS_IN_FOR = {"sb-like": "sb", "sb-systematic": "sb", "cpn-like": "cpn"}
 
 
 def paper_source_of(source: str) -> str:
@@ -195,7 +195,7 @@ def paper_source_of(source: str) -> str:
     SimpleBaseline rows (``sb``), for ``synthetic:cpn-like[@N]`` the CPN rows."""
     s = source_key(source)
     if s.startswith("synthetic:"):
-        return _STANDS_IN_FOR.get(s.split(":", 1)[1].split("@")[0], s)
+        return _STANDS_IN_FOR.get(s.split(":", 1)[1].split("@")[0].split(",")[0], s)
     return s
 
 

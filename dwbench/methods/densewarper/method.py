@@ -213,7 +213,7 @@ class DenseWarper(Method):
         missing = [int(f) for f in wanted if int(f) not in owner]
         if missing:
             raise DwbenchError(f"{seq.name}: densewarper outputs the capture frames of complete groups only; "
-                               f"frame {missing[0]} is not one ({len(missing)} such frames; use --output capture)")
+                               f"frame {missing[0]} is not one ({len(missing)} such frames; use --score-at capture)")
         model = self.model_for(schedule, len(seq.gt3d[0]), seq.heatmap_size(source))
         poses = {}
         for kind, pool in (("block", fallback), ("main", groups)):
