@@ -320,7 +320,7 @@ def test_validation_curves_of_several_trainings(tmp_path):
     assert plots.train_log_path(load_run(b)) == tmp_path / "train_b" / "train_log.jsonl"
     seen = {}
     original = plots._line_plot
-    plots._line_plot = lambda series, *args: seen.update(series) or original(series, *args)
+    plots._line_plot = lambda series, *args, **kw: seen.update(series) or original(series, *args, **kw)
     try:
         files = write_plots([a, b], tmp_path / "figs")
     finally:
@@ -476,6 +476,167 @@ def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, monkeypatch):
     # the title says which regime the model was trained for, not only the method
     assert train.axes[0].get_title() == "training: Method0 Sparse [SimpleBaseline]"
     assert figs["train_r1"].axes[0].get_title() == "training: Method1 Full k=6 [GT]"
+
+
+@pytest.fixture
+def drawn(monkeypatch):
+    """{figure name: matplotlib figure} of every figure written while the test runs, drawn and kept open."""
+    from dwbench.report import plots
+
+    figs = {}
+    original = plots._save
+
+    def capture(fig, out):
+        fig.canvas.draw()
+        figs[out.name] = fig
+        return original(fig, out)
+
+    monkeypatch.setattr(plots, "_save", capture)
+    monkeypatch.setattr(plots._plt(), "close", lambda fig: None)
+    return figs
+
+
+def _heatmaps(fig):
+    """(axes, image) of each heatmap panel of a figure, top to bottom."""
+    return [(ax, ax.images[0]) for ax in fig.axes if ax.images]
+
+
+def _colour_by_variant(fig):
+    """{gid: {colours}} of the artists a figure drew in a method's colour."""
+    from matplotlib.colors import to_hex
+
+    seen = {}
+    for ax in fig.axes:
+        for line in ax.get_lines():
+            if (line.get_gid() or "").startswith("variant:"):
+                seen.setdefault(line.get_gid(), set()).add(to_hex(line.get_color()))
+    return seen
+
+
+def test_per_action_is_a_heatmap_per_source_sorted_by_average(tmp_path, drawn):
+    """15 methods and a second source: one heatmap panel per 2D source, one row per run sorted by Avg, one
+    column per action plus Avg, every value printed in its cell, the best of each column bold, no legend."""
+    runs = [make_run(tmp_path, f"m{i}", f"Method{i}", ["Sparse", "Full"][i % 2], "synthetic:sb-like",
+                     40.0 - 1.3 * i if i != 3 else 60.0, missing=("Walking",) if i == 2 else ()) for i in range(15)]
+    runs += [make_run(tmp_path, "gt_a", "Triangulate", "Sparse", "gt", 9.0),
+             make_run(tmp_path, "gt_b", "Triangulate", "Full", "gt", 3.0)]
+    write_plots(runs, tmp_path / "figs")
+    fig = drawn["per_action_mpjpe"]
+    panels = _heatmaps(fig)
+    assert [ax.get_title(loc="left").split(", ")[1] for ax, _ in panels] == [
+        "2D = GT (sorted by Avg)", "2D = synthetic (sb-like) (sorted by Avg)"]
+    columns = [action_short(a) for a in ACTIONS] + ["Avg"]
+    for ax, _ in panels:
+        assert ax.get_legend() is None
+        assert [t.get_text() for t in ax.get_xticklabels()] == columns
+    (gt_ax, gt_im), (syn_ax, syn_im) = panels
+    assert gt_im.get_array().shape == (2, 16)
+    assert [t.get_text() for t in gt_ax.get_yticklabels()] == ["Triangulate Full", "Triangulate Sparse"]
+    assert syn_im.get_array().shape == (15, 16)
+    rows = [t.get_text() for t in syn_ax.get_yticklabels()]
+    avgs = {f"Method{i} {['Sparse', 'Full'][i % 2]}": 40.0 - 1.3 * i if i != 3 else 60.0 for i in range(15)}
+    assert rows == sorted(avgs, key=avgs.get), rows   # best (lowest Avg) on top
+    # every cell's value printed where it is; the missing action a dash; the best of each column bold
+    texts = {(round(t.get_position()[1]), round(t.get_position()[0])): t for t in syn_ax.texts}
+    assert len(texts) == 15 * 16
+    m2 = rows.index("Method2 Sparse")
+    walking = ACTIONS.index("Walking")
+    assert texts[(m2, walking)].get_text() == "–"
+    eating = ACTIONS.index("Eating")
+    expected = json.loads((runs[5] / "metrics.json").read_text())["mpjpe_mm"]["per_action"]["Eating"]
+    assert texts[(rows.index("Method5 Full"), eating)].get_text() == f"{expected:.1f}"
+    assert float(syn_im.get_array()[rows.index("Method5 Full"), eating]) == pytest.approx(expected)
+    bold = [(r, c) for (r, c), t in texts.items() if t.get_fontweight() == "bold"]
+    assert sorted(bold) == [(0, c) for c in range(16)], bold   # Method14 is best in every column
+    w, _ = _png_size(tmp_path / "figs" / "per_action_mpjpe.png")
+    assert w <= 2000, w
+
+
+def test_vs_interval_draws_lines_only_for_methods_at_two_or_more_intervals(tmp_path, drawn):
+    """A method measured at one interval is a dashed horizontal line labelled with its name and value, never a
+    lone dot; a source where no method was measured at two intervals has no panel; no legend."""
+    runs = [make_run(tmp_path, f"tri_k{k}", "Triangulate", "Sparse", "sb", 20.0 + 3 * k, interval=k)
+            for k in (1, 6, 12)]
+    runs += [make_run(tmp_path, "ada", "Adafuse", "Full", "sb", 21.5),
+             make_run(tmp_path, "dw", "DenseWarper", "Sparse", "sb", 24.2),
+             make_run(tmp_path, "gt_only", "Triangulate", "Sparse", "gt", 7.0)]
+    write_plots(runs, tmp_path / "figs")
+    fig = drawn["vs_interval"]
+    panels = [ax for ax in fig.axes if ax.get_title(loc="left")]
+    assert [ax.get_title(loc="left") for ax in panels] == ["MPJPE (mm) vs interval, 2D = SimpleBaseline"]
+    ax = panels[0]
+    assert ax.get_legend() is None
+    drawn_for = [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith("variant:")]
+    lines = [ln for ln in drawn_for if len(ln.get_xdata()) >= 2 and not ln.get_label().startswith("_")]
+    assert [list(ln.get_xdata()) for ln in lines] == [[20.0, 120.0, 240.0]]
+    assert list(lines[0].get_ydata()) == pytest.approx([26.5, 41.5, 59.5])  # make_run's Avg: base + 3.5
+    refs = [ln for ln in drawn_for if ln.get_label().startswith("_ref")]
+    assert sorted(float(ln.get_ydata()[0]) for ln in refs) == pytest.approx([25.0, 27.7])
+    for ln in refs:   # across the whole panel, dashed
+        assert list(ln.get_xdata()) == [0, 1] and ln.get_ydata()[0] == ln.get_ydata()[1]
+        assert ln.get_linestyle() != "-"
+    labels = {t.get_text() for t in ax.texts}
+    assert {"Triangulate Sparse", "Adafuse Full: 25.0", "DenseWarper Sparse: 27.7"} <= labels, labels
+    # the labels beside the panel never overlap one another
+    boxes = [t.get_window_extent() for t in ax.texts]
+    assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+
+
+def test_no_vs_interval_figure_without_a_method_at_two_intervals(tmp_path):
+    runs = [make_run(tmp_path, "a", "Triangulate", "Sparse", "sb", 20.0, interval=1),
+            make_run(tmp_path, "b", "Adafuse", "Sparse", "sb", 30.0, interval=6)]
+    assert not any(p.name.startswith("vs_interval") for p in write_plots(runs, tmp_path / "figs"))
+
+
+def test_a_method_keeps_its_colour_in_every_figure(tmp_path, drawn):
+    """The same method variant is drawn in one colour in the heatmap, vs_interval and vs_window; different
+    variants in different colours; a method's colour does not depend on which other methods a report holds."""
+    from matplotlib.colors import to_hex
+
+    from dwbench.report.colors import Palette
+    from dwbench.report.tables import load_run
+
+    runs = [make_run(tmp_path, f"tri_k{k}", "Triangulate", "Sparse", "sb", 20.0 + k, interval=k) for k in (1, 6)]
+    runs += [make_run(tmp_path, f"dw_k{k}", "DenseWarper", "Sparse", "sb", 19.0 + k, interval=k) for k in (1, 6)]
+    runs += [make_run(tmp_path, "dw_fusion", "DenseWarper (fusion only)", "Full", "sb", 24.0, ablation="fusion"),
+             make_run(tmp_path, "ada", "Adafuse", "Full", "sb", 22.0),
+             make_run(tmp_path, "dw_x6", "DenseWarper", "Sparse", "sb", 21.0, window=6)]
+    for d in runs:  # the variants of one registered method
+        m = json.loads((d / "metrics.json").read_text())
+        m["method"] = m["method"].split(" ")[0]
+        (d / "metrics.json").write_text(json.dumps(m))
+    write_plots(runs, tmp_path / "figs")
+    assert {"per_action_mpjpe", "vs_interval", "vs_window"} <= set(drawn)
+    colours: dict[str, set] = {}
+    for name in ("per_action_mpjpe", "vs_interval", "vs_window"):
+        for gid, cs in _colour_by_variant(drawn[name]).items():
+            colours.setdefault(gid, set()).update(cs)
+    assert set(colours) == {"variant:triangulate|Triangulate", "variant:densewarper|DenseWarper",
+                            "variant:densewarper|DenseWarper (fusion only)", "variant:adafuse|Adafuse"}
+    assert all(len(cs) == 1 for cs in colours.values()), colours
+    assert len({next(iter(cs)) for cs in colours.values()}) == len(colours), colours
+    # every heatmap row carries its method's swatch
+    heat = _colour_by_variant(drawn["per_action_mpjpe"])
+    assert sum(len(ln.get_xdata()) for ax, _ in _heatmaps(drawn["per_action_mpjpe"]) for ln in ax.get_lines()
+               if (ln.get_gid() or "").startswith("variant:")) == len(runs)
+    assert set(heat) == set(colours)
+    # a method's colour comes from the registry, not from the other runs of the report
+    dw = load_run(runs[2])
+    assert to_hex(Palette([dw]).colour(dw)) == to_hex(Palette([load_run(d) for d in runs]).colour(dw))
+    ada = load_run(runs[5])
+    assert to_hex(Palette([ada, dw]).colour(ada)) == to_hex(Palette([dw, ada]).colour(ada))
+
+
+def test_direct_labels_spread_apart_only_as_far_as_needed():
+    from dwbench.report.plots import _spread
+
+    assert _spread([0.0, 50.0, 100.0], 10.0) == [0.0, 50.0, 100.0]
+    placed = _spread([30.0, 10.0, 12.0, 11.0, 80.0], 10.0)
+    order = sorted(range(5), key=lambda i: [30.0, 10.0, 12.0, 11.0, 80.0][i])
+    assert all(placed[b] - placed[a] >= 10.0 - 1e-9 for a, b in zip(order, order[1:]))
+    assert placed[4] == 80.0   # far from the cluster: not moved
+    # the four that touch are centred where they wanted to be on average
+    assert np.mean(placed[:4]) == pytest.approx(np.mean([30.0, 10.0, 12.0, 11.0]))
 
 
 @pytest.mark.parametrize("field, value, says", [

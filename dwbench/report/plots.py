@@ -1,11 +1,14 @@
 """Figures of run folders (matplotlib, Agg backend, each saved as PNG and PDF).
 
-- per-action grouped bars across runs (``per_action_<metric>``);
-- error vs frame interval (ms) and vs non-uniform window, when runs vary them;
+- per-action heatmap, methods x actions with the values printed, one panel per 2D source (``per_action_<metric>``);
+- error vs frame interval (ms) and vs non-uniform window, when runs vary them: lines for the methods measured at
+  two or more settings, labelled reference lines for the rest;
 - training curves of runs with ``train_log.jsonl`` (in the run folder, metrics.json's ``train_dir`` or the
   folder of the checkpoint the run read), and the validation curves of all of them in one figure;
 - :func:`plot_error_over_time`: per-output error of one sequence over time with the capture schedule below;
 - :func:`plot_skeleton`: a 3D pose (ground truth and prediction) and its projection into every view.
+
+A method has one colour in every figure of a report (:class:`dwbench.report.colors.Palette`).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import numpy as np
 
 from ..data.specs import action_short, actions
 from ..errors import DwbenchError
+from .colors import Palette, distinct, variant_key
 from .tables import METRICS, Run, load_runs, source_title
 
 _DPI = 150
@@ -74,14 +78,14 @@ def _unique_run_labels(runs: list[Run]) -> list[str]:
 def _add_point(series: dict, name: str, x: float, y: float, run: Run) -> None:
     """Add (x, y) to the series ``name``; a second run at the same x is another series (named by its run),
     never a vertical jump inside one line."""
-    if any(px == x for px, _ in series.get(name, [])):
+    if any(px == x for px, *_ in series.get(name, [])):
         name = f"{name} ({run.name})"
-    series.setdefault(name, []).append((x, y))
+    series.setdefault(name, []).append((x, y, run))
 
 
 def _styles(n: int) -> list[dict]:
-    """``n`` distinct (colour, marker) styles: 20 colours of tab20 (pairs split so neighbours differ), then the
-    same colours with the next marker; no two series of one panel share both."""
+    """``n`` distinct (colour, marker) styles for series that are not runs of a method: 20 colours of tab20
+    (pairs split so neighbours differ), then the same colours with the next marker."""
     import matplotlib
 
     cmap = matplotlib.colormaps["tab20"]
@@ -90,45 +94,125 @@ def _styles(n: int) -> list[dict]:
     return [{"color": colours[i % 20], "marker": markers[(i // 20) % len(markers)]} for i in range(n)]
 
 
-def plot_per_action(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
-    """Error per action (paper order) and Avg: one panel per 2D source (different detectors never share an
-    axis), one line of markers per run in a colour + marker no other run of its panel has, the legend beside
-    each panel. At most ~2000 px wide at the default DPI, whatever the number of runs. Returns the files."""
+def _gid(run: Run) -> str:
+    """The id of a run's method variant on every artist drawn in its colour (tests read colours through it; SVG
+    output would carry it as the element id)."""
+    m, label = variant_key(run)
+    return f"variant:{m}|{label}"
+
+
+def _panels(runs: list[Run]) -> list[tuple[str, list[tuple[Run, str]]]]:
+    """(2D source title, [(run, its label without the source)]) in title order: different detectors never share
+    an axis or a colour scale."""
+    panels: dict[str, list[tuple[Run, str]]] = {}
+    for r, lab in zip(runs, _unique_run_labels(runs)):
+        title = source_title(r.source)
+        panels.setdefault(title, []).append((r, lab.replace(f" [{title[5:]}]", "")))
+    return sorted(panels.items())
+
+
+#: heatmap geometry, inches: one cell, the gap between panels (their title and column labels)
+_CELL_W, _CELL_H, _HEADER_H = 0.52, 0.26, 0.8
+
+
+def _text_colour(rgba) -> str:
+    """Black on a light cell, white on a dark one."""
+    r, g, b = rgba[:3]
+    return "white" if 0.299 * r + 0.587 * g + 0.114 * b < 0.5 else "black"
+
+
+def _heatmap_panel(ax, cax, rows: list[tuple[Run, str, list]], columns: list[str], title: str, mtitle: str,
+                   palette: Palette) -> None:
+    """One source's methods x actions: the values printed, the best of each column bold, each row's method
+    swatch (colour and input marker) between its label and the cells."""
+    import matplotlib
+    from matplotlib.colors import Normalize
+    from matplotlib.transforms import blended_transform_factory
+
+    m = np.array([[np.nan if v is None else v for v in vals] for _, _, vals in rows], float).reshape(
+        len(rows), len(columns))
+    cmap = matplotlib.colormaps["YlOrRd"].with_extremes(bad="0.93")
+    finite = m[np.isfinite(m)]
+    lo = float(finite.min()) if finite.size else 0.0
+    # the 95th percentile tops the scale: one diverged run must not wash every other cell out to one colour
+    hi = float(np.percentile(finite, 95)) if finite.size else 1.0
+    norm = Normalize(lo, max(hi, lo + 1e-6), clip=True)
+    im = ax.imshow(np.ma.masked_invalid(m), cmap=cmap, norm=norm, aspect="auto", interpolation="nearest")
+    for j in range(len(columns)):
+        col = m[:, j]
+        best = np.nanmin(col) if np.isfinite(col).sum() >= 2 else None
+        for i, v in enumerate(col):
+            if not np.isfinite(v):
+                ax.text(j, i, "–", ha="center", va="center", fontsize=7, color="0.45")
+                continue
+            ax.text(j, i, f"{v:.1f}", ha="center", va="center", fontsize=7, color=_text_colour(cmap(norm(v))),
+                    fontweight="bold" if best is not None and v == best else "normal")
+    ax.set_xticks(np.arange(len(columns)), columns, fontsize=8)
+    ax.xaxis.tick_top()
+    ax.tick_params(axis="x", length=0, pad=2)
+    ax.get_xticklabels()[-1].set_fontweight("bold")
+    ax.set_yticks(np.arange(len(rows)), [lab for _, lab, _ in rows], fontsize=8)
+    ax.tick_params(axis="y", length=0, pad=13)
+    # white lines between the cells and a wider one before Avg
+    ax.set_xticks(np.arange(len(columns) + 1) - 0.5, minor=True)
+    ax.set_yticks(np.arange(len(rows) + 1) - 0.5, minor=True)
+    ax.tick_params(which="minor", length=0)
+    ax.grid(which="minor", color="white", linewidth=0.8)
+    ax.axvline(len(columns) - 1.5, color="white", linewidth=4)
+    for s in ax.spines.values():
+        s.set_visible(False)
+    beside = blended_transform_factory(ax.transAxes, ax.transData)
+    for i, (r, _, _) in enumerate(rows):
+        ax.plot([-6.5 / 72 / ax.figure.get_size_inches()[0] / ax.get_position().width], [i], ls="none",
+                transform=beside, clip_on=False, markersize=6, gid=_gid(r), **palette.style(r))
+    ax.set_title(f"{mtitle} per action, {title} (sorted by Avg)", fontsize=10, loc="left")
+    cb = ax.figure.colorbar(im, cax=cax)
+    cb.ax.tick_params(labelsize=7)
+    cb.outline.set_visible(False)
+
+
+def plot_per_action(runs: list[Run], out: Path, metric: str = "mpjpe", palette: Palette | None = None
+                    ) -> list[Path]:
+    """Error per action (paper order) and Avg as a methods x actions heatmap with every value printed: one panel
+    per 2D source (different detectors never share a colour scale), its rows sorted by Avg (best on top), the
+    best value of each column bold, each row's method colour (the same in every figure) and input marker beside
+    its label. At most ~2000 px wide at the default DPI. Returns the files."""
     plt = _plt()
+    palette = palette or Palette(runs)
     mkey, mtitle = METRICS[metric]
     names = [a for a in actions() if any(r.value(mkey, a) is not None for r in runs)]
     if not names:
         names = sorted({a for r in runs for a in ((r.get(mkey) or {}).get("per_action") or {})})
-    labels = [action_short(a) for a in names] + ["Avg"]
-    panels: dict[str, list[tuple[Run, str]]] = {}
-    for r, lab in zip(runs, _unique_run_labels(runs)):
-        panels.setdefault(source_title(r.source), []).append((r, lab))
-    n_rows = max(len(panels), 1)
-    tallest = max((len(v) for v in panels.values()), default=1)
-    fig, axes = plt.subplots(n_rows, 1, figsize=(9.0, max(3.2, 0.2 * tallest + 1.2) * n_rows), squeeze=False)
-    x = np.arange(len(labels))
-    for ax, (title, members) in zip(axes[:, 0], sorted(panels.items())):
-        for (r, lab), style in zip(members, _styles(len(members))):
-            vals = [r.value(mkey, a) for a in names] + [r.value(mkey)]
-            ax.plot(x, [np.nan if v is None else v for v in vals], linestyle="-", linewidth=0.8, markersize=5,
-                    label=lab.replace(f" [{title[5:]}]", ""), **style)
-        ax.axvspan(len(labels) - 1.5, len(labels) - 0.5, color="0.92", zorder=0)   # the Avg column
-        ax.set_xticks(x, labels, rotation=45, ha="right")
-        ax.set_xlim(-0.5, len(labels) - 0.5)
-        ax.set_ylabel(mtitle)
-        ax.set_title(f"{mtitle} per action, {title}", fontsize=10)
-        ax.grid(axis="y", alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
-                  ncol=1 if len(members) <= 18 else 2)
-    fig.tight_layout()
+    columns = [action_short(a) for a in names] + ["Avg"]
+    panels = []
+    for title, members in _panels(runs):
+        rows = [(r, lab, [r.value(mkey, a) for a in names] + [r.value(mkey)]) for r, lab in members]
+        rows.sort(key=lambda t: (t[2][-1] is None, t[2][-1] or 0.0, t[1]))
+        panels.append((title, rows))
+    longest = max((len(lab) for _, rows in panels for _, lab, _ in rows), default=10)
+    label_w = 0.25 + 0.062 * longest   # 8 pt labels and the swatch
+    cell_w = min(_CELL_W, (12.6 - label_w - 0.9) / len(columns))  # wide reports stay within a page
+    width = label_w + cell_w * len(columns) + 0.9
+    heights = [_HEADER_H + _CELL_H * max(len(rows), 1) for _, rows in panels]
+    height = sum(heights) + 0.15
+    fig = plt.figure(figsize=(width, height))
+    top = height
+    for (title, rows), h in zip(panels, heights):
+        top -= h
+        box = [label_w / width, (top + 0.05) / height, cell_w * len(columns) / width, (h - _HEADER_H) / height]
+        ax = fig.add_axes(box)
+        cax = fig.add_axes([box[0] + box[2] + 0.1 / width, box[1], 0.1 / width, box[3]])
+        _heatmap_panel(ax, cax, rows, columns, title, mtitle, palette)
     return _save(fig, out)
 
 
 def _line_plot(series: dict[str, list[tuple[float, float]]], xlabel: str, ylabel: str, title: str,
-               out: Path) -> list[Path]:
+               out: Path, styles: list[dict] | None = None) -> list[Path]:
+    """Lines with their legend beside the axes; ``styles``: one (colour, marker) per series (method colours),
+    by default distinct colours."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for (name, pts), style in zip(series.items(), _styles(len(series))):
+    for (name, pts), style in zip(series.items(), distinct(styles) if styles else _styles(len(series))):
         pts = sorted(pts)
         ax.plot([p[0] for p in pts], [p[1] for p in pts], label=name, **style)
     ax.set_xlabel(xlabel)
@@ -140,29 +224,157 @@ def _line_plot(series: dict[str, list[tuple[float, float]]], xlabel: str, ylabel
     return _save(fig, out)
 
 
-def plot_vs_interval(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
-    """Error against the frame interval in ms, one line per method (uniform schedules only)."""
-    mkey, mtitle = METRICS[metric]
-    series: dict[str, list[tuple[float, float]]] = {}
+def _spread(ys: list[float], gap: float) -> list[float]:
+    """Positions as close to ``ys`` as they can be with at least ``gap`` between any two, order kept (labels
+    beside an axes: overlapping ones are pushed apart about their mean, never further than needed)."""
+    order = sorted(range(len(ys)), key=lambda i: ys[i])
+    clusters: list[list[int]] = []   # runs of labels that touch, each placed about the mean of its wishes
+
+    def bottom(c):
+        return float(np.mean([ys[i] - k * gap for k, i in enumerate(c)]))
+
+    for i in order:
+        clusters.append([i])
+        while len(clusters) > 1 and bottom(clusters[-2]) + len(clusters[-2]) * gap > bottom(clusters[-1]):
+            last = clusters.pop()
+            clusters[-1].extend(last)
+    out = [0.0] * len(ys)
+    for c in clusters:
+        b = bottom(c)
+        for k, i in enumerate(c):
+            out[i] = b + k * gap
+    return out
+
+
+#: measured-against figures, inches: one panel, the space above and below it
+_VS_W, _VS_H, _VS_PAD = 5.4, 3.0, 0.95
+
+
+def _readable(colour) -> tuple:
+    """``colour`` darkened until text in it reads on white (a light variant shade keeps its line colour)."""
+    from matplotlib.colors import to_rgb
+
+    rgb = to_rgb(colour)
+    lum = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2]
+    return tuple(c * min(1.0, 0.55 / lum) for c in rgb) if lum > 0.55 else rgb
+
+
+def _direct_labels(ax, labels: list[tuple[float, float, str, tuple]]) -> None:
+    """Each (x, y, text, colour) written beside the axes' right edge at the height of y, pushed apart so none
+    overlaps; a short elbow in the margin leads from the edge at y to its label (a line that ends at the right
+    edge reaches it, a reference line is already there), so no leader crosses a label or the data."""
+    from matplotlib.lines import Line2D
+
+    fig = ax.figure
+    box = ax.get_position()
+    height_pt = box.height * fig.get_size_inches()[1] * 72
+    to_frac = ax.transAxes.inverted()
+    wish = [to_frac.transform(ax.transData.transform((x, y)))[1] for x, y, _, _ in labels]
+    placed = _spread([w * height_pt for w in wish], 9.5)
+    for (x, y, text, colour), w, p in zip(labels, wish, placed):
+        p /= height_pt
+        x0 = to_frac.transform(ax.transData.transform((x, y)))[0]
+        ax.add_line(Line2D([x0, 1.0, 1.035, 1.06], [w, w, p, p], transform=ax.transAxes, clip_on=False,
+                           color=colour, linewidth=0.7, alpha=0.8, gid="leader"))
+        ax.text(1.07, p, text, transform=ax.transAxes, fontsize=7.5, color=_readable(colour), va="center",
+                ha="left", clip_on=False)
+
+
+def _vs_figure(points: list[tuple[str, str, Run, float, float]], xlabel: str, what: str, metric: str,
+               out: Path, palette: Palette, unit: str) -> list[Path]:
+    """Error against a setting: ``points`` are (panel title, series name, run, x, error). One panel per 2D
+    source; a series measured at two or more x is a line, one measured at a single x a dashed reference line
+    across the panel (with a marker where it was measured), each labelled at the right with its name (a
+    reference line also with its value): no legend to decode. Panels without any line are left out unless no
+    panel has one."""
+    plt = _plt()
+    _, mtitle = METRICS[metric]
+    if not points:
+        raise DwbenchError(f"no run with a {what} and a {mtitle} to draw against it")
+    panels: dict[str, dict[str, list]] = {}
+    for title, name, r, x, y in points:
+        _add_point(panels.setdefault(title, {}), name, x, y, r)
+    lined = {t: s for t, s in panels.items() if any(len(p) >= 2 for p in s.values())}
+    panels = dict(sorted((lined or panels).items()))
+    n_labels = max((len(s) for s in panels.values()), default=1)
+    panel_h = max(_VS_H, 0.15 * n_labels)   # room for every label beside the panel
+    longest = max((len(n) for s in panels.values() for n in s), default=10) + 8
+    width = 0.8 + _VS_W + 0.45 + 0.056 * longest
+    height = len(panels) * (panel_h + _VS_PAD) + 0.2
+    # one x axis for all panels, ticked at the settings measured: they read against each other
+    xs = sorted({x for series in panels.values() for pts in series.values() for x, _, _ in pts})
+    span = (xs[-1] - xs[0]) or max(abs(xs[0]), 1.0)
+    # where every reference was measured at one setting, the note says it once instead of every label
+    ref_xs = {pts[0][0] for series in panels.values() for pts in series.values() if len(pts) == 1}
+    fig = plt.figure(figsize=(width, height))
+    for k, (title, series) in enumerate(panels.items()):
+        y0 = height - (k + 1) * (panel_h + _VS_PAD) + 0.55
+        ax = fig.add_axes([0.8 / width, y0 / height, _VS_W / width, panel_h / height])
+        ax.set_xlim(xs[0] - 0.05 * span, xs[-1] + 0.05 * span)
+        labels = []
+        for name, pts in series.items():
+            pts = sorted(pts, key=lambda p: p[0])
+            r = pts[0][2]
+            style = palette.style(r)
+            if len(pts) >= 2:
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], linewidth=1.6, markersize=5, label=name,
+                        gid=_gid(r), **style)
+                if pts[-1][0] == xs[-1]:
+                    labels.append((pts[-1][0], pts[-1][1], name, style["color"]))
+                else:  # ends inside the panel: labelled at its end, where nothing else is drawn yet
+                    ax.annotate(name, (pts[-1][0], pts[-1][1]), xytext=(6, 0), textcoords="offset points",
+                                fontsize=7.5, color=_readable(style["color"]), va="center", ha="left",
+                                bbox={"boxstyle": "square,pad=0.1", "facecolor": "white", "edgecolor": "none",
+                                      "alpha": 0.75})
+            else:
+                x, y = pts[0][0], pts[0][1]
+                ax.axhline(y, color=style["color"], linewidth=1.0, linestyle=(0, (5, 3)), alpha=0.85,
+                           label=f"_ref {name}", gid=_gid(r))
+                ax.plot([x], [y], linestyle="none", markersize=4.5, gid=_gid(r), **style)
+                at = "" if len(ref_xs) == 1 else f" at {x:g} {unit}"
+                labels.append((ax.get_xlim()[1], y, f"{name}: {y:.1f}{at}", style["color"]))
+        ax.set_xticks(xs, [f"{x:g}" for x in xs])
+        ax.margins(y=0.08)
+        ax.autoscale_view()
+        ax.set_xlabel(xlabel, fontsize=9)
+        ax.set_ylabel(mtitle, fontsize=9)
+        ax.set_title(f"{mtitle} vs {what}, {title}", fontsize=10, loc="left")
+        ax.grid(alpha=0.3)
+        _direct_labels(ax, labels)
+    where = f"at {next(iter(ref_xs)):g} {unit}" if len(ref_xs) == 1 else f"at one {what}"
+    fig.text(0.8 / width, 0.05 / height, f"solid: measured at two or more {what}s; dashed: measured {where} only "
+             "(its value across the panel, a marker where it was measured)", fontsize=7.5, color="0.35")
+    return _save(fig, out)
+
+
+def plot_vs_interval(runs: list[Run], out: Path, metric: str = "mpjpe", palette: Palette | None = None
+                     ) -> list[Path]:
+    """Error against the frame interval in ms (uniform schedules only), one panel per 2D source: a line per
+    method measured at two or more intervals, a labelled reference line per method measured at one."""
+    mkey, _ = METRICS[metric]
+    points = []
     for r in runs:
         v = r.value(mkey)
         if r.get("window") is None and r.get("interval") is not None and v is not None:
-            name = f"{r.label} {r.input_type} [{source_title(r.source)[5:]}]"
-            _add_point(series, name, r.frame_ms * int(r.get("interval")), v, r)
-    return _line_plot(series, "interval between captures (ms)", mtitle, f"{mtitle} vs interval", out)
+            points.append((source_title(r.source), f"{r.label} {r.input_type}", r,
+                           r.frame_ms * int(r.get("interval")), v))
+    return _vs_figure(points, "interval between captures (ms)", "interval", metric, out,
+                      palette or Palette(runs), "ms")
 
 
-def plot_vs_window(runs: list[Run], out: Path, metric: str = "mpjpe") -> list[Path]:
-    """Error against the non-uniform window x (uniform interval-1 interleaving counts as x = number of views)."""
-    mkey, mtitle = METRICS[metric]
-    series: dict[str, list[tuple[float, float]]] = {}
+def plot_vs_window(runs: list[Run], out: Path, metric: str = "mpjpe", palette: Palette | None = None
+                   ) -> list[Path]:
+    """Error against the non-uniform window x (uniform interval-1 interleaving counts as x = number of views),
+    drawn like :func:`plot_vs_interval`."""
+    mkey, _ = METRICS[metric]
+    points = []
     for r in runs:
         v = r.value(mkey)
         if v is not None and (r.get("window") is not None or
                               (r.input_type.lower() == "sparse" and r.get("interval") == 1)):
-            name = f"{r.label} [{source_title(r.source)[5:]}]"
-            _add_point(series, name, float(r.get("window") or r.n_views), v, r)
-    return _line_plot(series, "non-uniform window x (frames)", mtitle, f"{mtitle} vs window", out)
+            points.append((source_title(r.source), r.label, r, float(r.get("window") or r.n_views), v))
+    return _vs_figure(points, "non-uniform window x (frames)", "window", metric, out,
+                      palette or Palette(runs), "frames")
 
 
 def train_log_path(run: Run) -> Path | None:
@@ -195,10 +407,12 @@ def _validation(rows: list[dict]) -> list[tuple[float, float]]:
     return [(r["step"], r["val_mpjpe_mm"]) for r in rows if "step" in r and r.get("val_mpjpe_mm") is not None]
 
 
-def plot_validation_curves(curves: dict[str, list[tuple[float, float]]], out: Path) -> list[Path]:
+def plot_validation_curves(curves: dict[str, list[tuple[float, float]]], out: Path,
+                           styles: dict[str, dict] | None = None) -> list[Path]:
     """The validation curves of several trainings in one figure, each as its change (%) from its first
     validation, so that curves tens of mm apart share one axis and a flat one reads as flat; the legend gives
-    each curve's first and last value (mm). ``curves``: label -> [(step, validation MPJPE mm)]."""
+    each curve's first and last value (mm). ``curves``: label -> [(step, validation MPJPE mm)]; ``styles``:
+    label -> (colour, marker) of its method."""
     series = {}
     for name, pts in curves.items():
         pts = sorted(pts)
@@ -206,7 +420,7 @@ def plot_validation_curves(curves: dict[str, list[tuple[float, float]]], out: Pa
         label = f"{name}: {first:.2f} -> {last:.2f} mm"
         series[label] = [(step, 100.0 * (v - first) / max(abs(first), 1e-9)) for step, v in pts]
     return _line_plot(series, "step", "validation MPJPE, change from the first validation (%)",
-                      "validation curves", out)
+                      "validation curves", out, styles=[styles[n] for n in curves] if styles else None)
 
 
 def plot_training_curve(log: Path, out: Path, title: str = "") -> list[Path]:
@@ -399,9 +613,9 @@ def _figure_name(run: Run) -> str:
 def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, progress: bool = False) -> list[Path]:
     """Every figure the runs support into ``out_dir``; returns the files written (PNG and PDF each).
 
-    Per-action bars always; error vs interval when the runs hold two or more intervals; error vs window when a
-    run has a non-uniform window; a training curve per run with a training log, and their validation curves in
-    one figure when two or more have one; error over time of the first sequence of each run with
+    Per-action heatmap always; error vs interval when a method was measured at two or more intervals; error vs
+    window when a run has a non-uniform window; a training curve per run with a training log, and their
+    validation curves in one figure when two or more have one; error over time of the first sequence of each run with
     ``predictions.h5``. ``progress``: a bar over the figures (seconds each).
     """
     from ..console import progress_bar
@@ -411,16 +625,20 @@ def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, 
     mkey = METRICS[metric][0]
     with progress_bar(progress, "runs", transient=True) as bar:
         task = bar.add_task("figures", total=len(runs) + 1)
-        files = plot_per_action(runs, out_dir / f"per_action_{metric.replace('-', '_')}", metric)
-        intervals = {r.get("interval") for r in runs if r.get("window") is None and r.value(mkey) is not None}
-        if len(intervals - {None}) >= 2:
-            files += plot_vs_interval(runs, out_dir / "vs_interval", metric)
+        palette = Palette(runs)  # one for every figure: a method keeps its colour across them
+        files = plot_per_action(runs, out_dir / f"per_action_{metric.replace('-', '_')}", metric, palette)
+        measured: dict[tuple, set] = {}
+        for r in runs:
+            if r.get("window") is None and r.get("interval") is not None and r.value(mkey) is not None:
+                measured.setdefault((r.source, r.label, r.input_type), set()).add(r.get("interval"))
+        if any(len(k) >= 2 for k in measured.values()):  # else the figure would hold reference lines only
+            files += plot_vs_interval(runs, out_dir / "vs_interval", metric, palette)
         if any(r.get("window") is not None for r in runs):
-            files += plot_vs_window(runs, out_dir / "vs_window", metric)
+            files += plot_vs_window(runs, out_dir / "vs_window", metric, palette)
         bar.advance(task)
         # a run folder's own name, except a sweep's (all called `run`): what the run is
         names = [_figure_name(r) if r.path.name == "run" else r.name.replace(os.sep, "_") for r in runs]
-        curves = {}
+        curves, curve_styles = {}, {}
         for r, label, safe in zip(runs, _unique_run_labels(runs), names):
             if names.count(safe) > 1:  # two runs that the slug does not tell apart: add their cell folder
                 safe += "_" + r.path.parent.name
@@ -429,10 +647,10 @@ def write_plots(run_dirs, out_dir: str | os.PathLike, metric: str = "mpjpe", *, 
                 rows = read_train_log(log)  # read once for both figures
                 files += _plot_training_rows(rows, log, out_dir / f"train_{safe}", f"training: {label}")
                 if len(val := _validation(rows)) >= 2:
-                    curves[label] = val
+                    curves[label], curve_styles[label] = val, palette.style(r)
             if (r.path / "predictions.h5").is_file():
                 files += plot_error_over_time(r.path, out_dir / f"error_over_time_{safe}")
             bar.advance(task)
         if len(curves) >= 2:
-            files += plot_validation_curves(curves, out_dir / "validation_curves")
+            files += plot_validation_curves(curves, out_dir / "validation_curves", curve_styles)
     return files
