@@ -11,7 +11,10 @@ $(STAMP): pyproject.toml
 	# torch first, pinned: where pip finds the local CPU wheel of 2.13.0 it takes that one; a bare `torch` (or a
 	# range another package asks for) would pull a multi-GB CUDA build from the index.
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[test,ray]'
+	$(BIN)/pip install -q -e '.[test,ray,render]'
+	# the BlazePose model file of the render:blazepose source ships in this wheel; --no-deps because mediapipe itself
+	# is never imported (it wants numpy < 2): dwbench reads the file in place and checks its SHA-256.
+	$(BIN)/pip install -q --no-deps mediapipe==0.10.14
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -250,7 +250,8 @@ def _prepare_options(f):
                      "heatmaps, or none.")(f)
     f = click.option("--source", "sources", multiple=True, default=("gt",), show_default=True,
                      help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N][,share=S] (S in [0, 1]: the "
-                     "systematic share of sb-systematic's error), or one the data provides.")(f)
+                     "systematic share of sb-systematic's error), render:blazepose[,seed=N] (a real network on "
+                     "rendered people; the 'render' extra), or one the data provides.")(f)
     f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
     f = click.option("--overwrite", is_flag=True, help="Replace a file at --out that is not a dwbench store (an "
                      "existing store is replaced anyway; an input never is).")(f)

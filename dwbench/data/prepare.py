@@ -69,6 +69,10 @@ def parse_source(source: str) -> tuple[str, str, dict]:
             from .synthetic import systematic_share
             systematic_share(profile, options["share"])
         return source, "synthetic", options
+    if source.startswith("render:"):
+        from .render_source import parse_render
+
+        return source, "render", parse_render(source[len("render:"):])
     if source.startswith("heatmaps:"):
         path = Path(source[len("heatmaps:"):])
         return f"heatmaps:{path.stem}", "heatmaps", {"path": path}
@@ -137,6 +141,10 @@ def make_source(seq: SequenceData, source: str, gt2d: np.ndarray, seed: int) -> 
         return src
     if kind == "heatmaps":
         return heatmap_source(seq, opts["path"])
+    if kind == "render":
+        from .render_source import render_source
+
+        return render_source(seq, gt2d, opts, seed)
     if name not in seq.sources:
         raise DwbenchError(f"{seq.name}: unknown 2D source {source!r}: use gt, synthetic:PROFILE[,seed=N] or one "
                            f"the dataset provides ({', '.join(sorted(seq.sources)) or 'none'})")

@@ -254,6 +254,13 @@ def undistort_points(camera: Camera, uv: np.ndarray, iterations: int = 20) -> np
     return xy @ camera.K[:2, :2].T + camera.K[:2, 2]
 
 
+def pixel_rays(camera: Camera, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
+    """The rays through pixels of the (distorted) image: ``uv`` (..., 2) px -> undistorted normalised ``(x, y)``
+    (..., 2), so that the camera-frame ray of each pixel is ``t * (x, y, 1)``, t > 0 its depth in mm (the world
+    ray: origin ``camera.centre``, direction ``camera.R.T @ (x, y, 1)``). Inverts :func:`project`."""
+    return undistort_normalized(pixels_to_normalized(camera, uv), camera.dist, camera.dist_model, iterations)
+
+
 def crop_affine(centre_px: np.ndarray, size_px: np.ndarray, out_size: int) -> np.ndarray:
     """Affine (..., 2, 3) mapping a square box (centre (..., 2), side (...,) px) onto ``out_size`` px.
 
