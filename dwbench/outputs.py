@@ -101,6 +101,16 @@ def _remove_partial(p: Path) -> None:
         pass
 
 
+def fsync_path(path: str | os.PathLike) -> None:
+    """Put ``path``'s bytes (a file) or its renames (a folder) on the disk before anything depends on them; a
+    failure raises :class:`OSError`."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _fsync_dir(folder: Path) -> None:
     """Make a rename in ``folder`` durable (a crash after it keeps the new name)."""
     try:

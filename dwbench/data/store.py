@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import ENVIRONMENT_ERRNOS, DwbenchError, EnvironmentFault, write_error
 from ..geometry.camera import Camera
+from ..outputs import fsync_path
 from .heatmaps import DEFAULT_TRUNCATE, render_heatmaps, to_float16
 from .sequence import SequenceData
 
@@ -515,15 +516,6 @@ def _environment_fault(e: BaseException, path: Path) -> DwbenchError | None:
     return write_error(OSError(code, os.strerror(code)), path, "the store")
 
 
-def _fsync_file(path: Path) -> None:
-    """Put ``path``'s bytes on the disk before it is renamed into place (a crash then keeps a whole file)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _part_name(seq_name: str) -> str:
     return seq_name.replace("/", "__") + ".h5"
 
@@ -612,7 +604,7 @@ class StoreWriter:
                 f.attrs["part_key"] = self.part_key
                 f.attrs["name"] = seq.name
                 self._write_group(f.create_group("seq"), seq, heatmaps or {})
-            _fsync_file(tmp)
+            fsync_path(tmp)
             os.replace(tmp, final)
         except BaseException as e:
             self.abandon()
@@ -704,7 +696,7 @@ class StoreWriter:
                     sg = seqs.require_group(subject)
                     with h5py.File(self.parts_dir / _part_name(name), "r") as part:
                         part.copy(part["seq"], sg, name=rest)
-            _fsync_file(self.partial)
+            fsync_path(self.partial)
             os.replace(self.partial, self.out)
         except (OSError, RuntimeError) as e:
             fault = _environment_fault(e, self.out)

@@ -40,6 +40,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
+from ...outputs import fsync_path
+
 #: zero border of the sampled map (``PAD`` in deform_warp.c)
 PAD = 3
 SOURCE = Path(__file__).with_name("deform_warp.c")
@@ -112,14 +114,6 @@ def _build_lock(folder: Path):
         os.close(fd)  # closing releases the lock
 
 
-def _fsynced(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _build(cc: str, lib_path: Path, log: Path) -> None:
     """Compile ``SOURCE`` into ``lib_path`` and record its SHA-256 beside it, each renamed into place after it is
     on the disk (library first, so a sidecar never vouches for a library that is not whole). Raises
@@ -139,13 +133,13 @@ def _build(cc: str, lib_path: Path, log: Path) -> None:
             first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), None) or \
                 (proc.stderr.strip().splitlines() or [f"exit status {proc.returncode}"])[0]
             raise RuntimeError(f"{cc} failed: {first.strip()[:200]} (all of it in {log})")
-        _fsynced(out)
+        fsync_path(out)
         side = Path(tmp) / (lib_path.name + ".sha256")
         side.write_text(_sha256(out) + "\n")
-        _fsynced(side)
+        fsync_path(side)
         os.replace(out, lib_path)
         os.replace(side, lib_path.with_name(lib_path.name + ".sha256"))
-    _fsynced(lib_path.parent)
+    fsync_path(lib_path.parent)
 
 
 def _library(cc: str) -> Path:
