@@ -47,7 +47,7 @@ def main(probes, steps, shift_px, bias_px, groups, eval_groups, threads, quick):
     if threads:
         torch.set_num_threads(threads)
     probes = probes or ("mode-shift", "overfit", "bias")
-    defaults = {"mode-shift": 200, "overfit": 150, "bias": 300}
+    defaults = {"mode-shift": 200, "overfit": 50, "bias": 300}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         store = prepare_sample(work / "sample.h5", sources=["gt", SB], max_frames=100 if quick else None,
