@@ -430,22 +430,11 @@ def test_plot_series_never_merge_two_runs_at_one_interval(tmp_path):
     assert len(set(labels)) == 2
 
 
-def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, monkeypatch):
+def test_figures_fit_a_page_and_no_legend_covers_data(tmp_path, drawn):
     """Issue 15: every figure kind, rendered on a report of 22 runs over two 2D sources: the per-action figure is
     at most ~2000 px wide, no two runs of one panel share colour and marker, and no legend box overlaps an axes'
     plotting area; the training curve has a legend and no offset notation on its validation axis."""
-    from dwbench.report import plots
-
-    figs = {}
-    original = plots._save
-
-    def capture(fig, out):
-        fig.canvas.draw()
-        figs[out.name] = fig
-        return original(fig, out)
-
-    monkeypatch.setattr(plots, "_save", capture)
-    monkeypatch.setattr(plots._plt(), "close", lambda fig: None)
+    figs = drawn
     runs = [make_run(tmp_path, f"r{i}", f"Method{i % 7}", ["Sparse", "Full"][i % 2], ["sb", "gt"][i % 2],
                      20.0 + i, interval=1 + (i % 3) * 5) for i in range(22)]
     log = "\n".join(json.dumps({"step": s, "loss": 1.0 / (s + 1), **({"val_mpjpe_mm": 13.2 + s / 1e4}
