@@ -80,13 +80,11 @@ def parse_source(source: str) -> tuple[str, str, dict]:
 
 
 def _share(source: str, value: str) -> float:
+    """The number after ``share=`` (its range is the profile's to check: :func:`.synthetic.systematic_share`)."""
     try:
-        share = float(value)
+        return float(value)
     except ValueError:
-        share = float("nan")
-    if not 0.0 <= share <= 1.0:   # NaN fails too
-        raise DwbenchError(f"source {source!r}: share must be a number in [0, 1], got {value!r}")
-    return share
+        raise DwbenchError(f"source {source!r}: share must be a number in [0, 1], got {value!r}") from None
 
 
 @functools.lru_cache(maxsize=2)
