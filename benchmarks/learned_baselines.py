@@ -46,7 +46,7 @@ def main() -> None:
     cons = torch.rand(1, 4, 17, 3, 2)
 
     def warp():
-        return epipolar_max(own[0], hcams, cache=None)
+        return epipolar_max(own[0], hcams)
 
     warped = warp()[None]
     res = {"threads": args.threads, "heatmap_size": size, "quick": args.quick}

@@ -71,6 +71,25 @@ NON_NEGATIVE = _Finite(0.0)
 PROBABILITY = _Finite(0.0, 1.0, max_open=True)
 
 
+class _Device(click.ParamType):
+    """``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``, checked by spelling here and for presence when used."""
+
+    name = "device"
+
+    def convert(self, value, param, ctx):
+        text = str(value).lower()
+        kind, _, index = text.partition(":")
+        if kind not in DEVICES or (index and (kind != "cuda" or not index.isdigit())):
+            self.fail(f"{value!r} is not one of {', '.join(DEVICES)} or cuda:N", param, ctx)
+        return text
+
+    def get_metavar(self, param, ctx=None):
+        return "[" + "|".join(DEVICES) + "|cuda:N]"
+
+
+DEVICE = _Device()
+
+
 class _MethodChoice(click.Choice):
     """``--method`` choices read from the registry when first needed (importing methods pulls in torch)."""
 
@@ -162,7 +181,7 @@ Example:
               help="Probability a capture is lost.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder to create.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-@click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
+@click.option("--device", type=DEVICE, default="auto", show_default=True,
               help="Where a torch method runs (auto: CUDA when present; numpy methods use the CPU).")
 def run_cmd(store, method, input_, interval, window, source, split, eval_stride, fill, checkpoint, option, seed,
             score_at, jitter_ms, drop, out, quiet, device):
@@ -421,7 +440,7 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE",
               help="Training option (repeatable); `dwbench options METHOD` lists them.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-@click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True,
+@click.option("--device", type=DEVICE, default="auto", show_default=True,
               help="Where the model trains (auto: CUDA when present; methods without device support use the CPU).")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Training folder (model.pt).")
 def train_cmd(method, store, source, input_, interval, epochs, max_steps, val_every, batch_size, lr, seed, width, loss,

@@ -27,6 +27,10 @@ def resolve_device(name: str = "auto"):
         return torch.device("cuda" if torch.cuda.is_available() else "mps" if has_mps else "cpu")
     if kind == "cuda" and not torch.cuda.is_available():
         raise DwbenchError("--device cuda: this torch build sees no CUDA device (use --device cpu or auto)")
+    if kind == "cuda" and ":" in name:
+        index = name.split(":", 1)[1]
+        if not index.isdigit() or int(index) >= torch.cuda.device_count():
+            raise DwbenchError(f"--device {name}: this machine has CUDA devices 0..{torch.cuda.device_count() - 1}")
     if kind == "mps" and not has_mps:
         raise DwbenchError("--device mps: MPS is not available here (use --device cpu or auto)")
     return torch.device(name)

@@ -83,3 +83,17 @@ def test_densewarper_on_cuda_matches_the_cpu(store, tmp_path):
     gpu = run(store, "densewarper", out=tmp_path / "gpu", device="cuda", **kw)
     assert gpu["device"].startswith("cuda")
     assert abs(gpu["mpjpe_mm"]["avg"] - cpu["mpjpe_mm"]["avg"]) < 1e-3
+
+
+def test_device_index_spelled_and_checked(monkeypatch):
+    """``cuda:N`` passes the CLI's spelling check and is refused in one line when device N is absent."""
+    res = CliRunner().invoke(cli, ["train", "--device", "cuda:x", "--method", "densewarper", "--store", "s.h5",
+                                    "--out", "o"])
+    assert res.exit_code == 2 and "cuda:N" in res.output
+    res = CliRunner().invoke(cli, ["train", "--device", "cuda:1", "--help"])
+    assert res.exit_code == 0
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
+    assert resolve_device("cuda:1") == torch.device("cuda:1")
+    with pytest.raises(DwbenchError, match="CUDA devices 0..1"):
+        resolve_device("cuda:2")
