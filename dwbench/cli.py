@@ -605,11 +605,13 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(130)
     except click.ClickException as e:
         exit_with(DwbenchError(e.format_message()))
-    except MemoryError as e:  # the machine, not the input: the same command fits with less at once
-        from .errors import EnvironmentFault
+    except (MemoryError, RuntimeError) as e:  # the machine, not the input: the same command fits with less at once
+        from .errors import memory_fault
 
-        exit_with(EnvironmentFault(f"out of memory ({e or 'an allocation failed'}); lower --batch-size or --jobs, "
-                                   f"or free memory, and rerun"))
+        fault = memory_fault(e)
+        if fault is None:
+            raise
+        exit_with(fault)
     except OSError as e:  # unreadable/unwritable paths that slipped past the checks
         from .errors import ENVIRONMENT_ERRNOS, write_error
 

@@ -69,3 +69,20 @@ def exit_with(e: BaseException, rerun: str = "the same command") -> NoReturn:
         sys.exit(130)
     print(f"dwbench: error: {e}", file=sys.stderr)
     sys.exit(getattr(e, "exit_status", 2))
+
+
+#: how the allocators torch uses report a failed allocation (CPU, oneDNN, CUDA, MPS)
+_ALLOCATION_FAILURES = ("can't allocate memory", "cannot allocate memory", "could not create a primitive",
+                        "out of memory", "std::bad_alloc")
+
+
+def memory_fault(e: BaseException) -> "EnvironmentFault | None":
+    """The one-line fault for an allocation that failed (a ``MemoryError``, or torch's ``RuntimeError`` from its
+    CPU allocator, oneDNN or CUDA), else ``None``: any other ``RuntimeError`` is a bug and keeps its traceback."""
+    text = str(e)
+    if not isinstance(e, MemoryError) and not any(m in text.lower() for m in _ALLOCATION_FAILURES):
+        return None
+    detail = text.split("DefaultCPUAllocator: ")[-1].split(". Error code")[0].strip() or "an allocation failed"
+    if len(detail) > 160:
+        detail = detail[:157] + "..."
+    return EnvironmentFault(f"out of memory ({detail}); lower --batch-size or --jobs, or free memory, and rerun")

@@ -163,6 +163,27 @@ def test_out_of_memory_is_one_line(clean, capsys, monkeypatch):
     assert rc == 3 and len(err) == 1 and err[0].startswith("dwbench: error: out of memory"), err
 
 
+def test_a_failed_torch_allocation_is_one_line_and_a_bug_keeps_its_traceback(clean, capsys, monkeypatch):
+    import torch
+
+    import dwbench.report as report
+
+    def huge(*args, **kwargs):  # a real allocator failure: torch's CPU allocator refuses 16 TiB
+        torch.empty(2 ** 44, dtype=torch.uint8)
+
+    monkeypatch.setattr(report, "build_table", huge)
+    rc, err = _cli(["report", str(clean / "run")], capsys)
+    assert rc == 3 and len(err) == 1 and err[0].startswith("dwbench: error: out of memory (can't allocate"), err
+    assert "lower --batch-size" in err[0]
+
+    def bug(*args, **kwargs):
+        raise RuntimeError("mat1 and mat2 shapes cannot be multiplied")
+
+    monkeypatch.setattr(report, "build_table", bug)
+    with pytest.raises(RuntimeError, match="shapes cannot be multiplied"):
+        _cli(["report", str(clean / "run")], capsys)
+
+
 def test_written_checks_the_last_bytes_and_removes_a_partial_file(tmp_path):
     from dwbench.errors import EnvironmentFault
     from dwbench.outputs import write_output, written
