@@ -1,4 +1,4 @@
-"""A non-learned bound of frame-specific evidence (issue 13): held keypoints moved onto the target view's epipolar
+"""A non-learned bound of frame-specific evidence: held keypoints moved onto the target view's epipolar
 line, then triangulated.
 
 At target frame n of a block group only the view m that captured n sees the pose at n; the other views hold

@@ -1,4 +1,4 @@
-"""Strided scoring against every group (issue 13): does ``--eval-stride N`` estimate the every-group MPJPE?
+"""Strided scoring against every group: does ``--eval-stride N`` estimate the every-group MPJPE?
 
 For each interval, each method (sparse triangulation, weighted as by default, and fusion-only DenseWarper) is run
 on every group of the test split and at ``--eval-stride``; prints JSON with both averages, their ratio, the frames

@@ -1,5 +1,5 @@
 """Train the official-size DenseWarper (128 channels, 20 blocks, offsets at full resolution) for a fixed number of
-steps on a device, and print step time, memory and the validation MPJPE (issue 13: what a GPU user trains).
+steps on a device, and print step time, memory and the validation MPJPE (what a GPU user trains).
 
 It is `dwbench train`'s own loop (:func:`dwbench.train.train`) with ``--device``; the step time is the median of
 the steps after the first (which fills the item cache and, on CUDA, warms the kernels); memory is the peak

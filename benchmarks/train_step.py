@@ -1,4 +1,4 @@
-"""DenseWarper training step: today's implementation against the one issue 13 started from, side by side.
+"""DenseWarper training step: today's implementation against the slower reference step, side by side.
 
 Reference = the step as it was: :class:`WarperStrided` Warpers one after another, every batch's heatmaps read
 and fused anew. New = the default: :class:`Warper` with its compiled kernel (``kernel`` in the JSON says whether

@@ -1,4 +1,4 @@
-"""Does a trained DenseWarper fit its training data, and does the fit transfer? (issue 13's diagnosis).
+"""Does a trained DenseWarper fit its training data, and does the fit transfer?.
 
 Evaluates the training task's own loss (the 2D loss on the soft-argmax of every warped view-frame heatmap), with
 no gradient, for a trained checkpoint and for its untrained start (the Warpers are the identity: fusion only), on

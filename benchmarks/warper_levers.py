@@ -1,4 +1,4 @@
-"""Two levers of issue 13's 4x training step, measured against today's step and rejected (they stay here, not in
+"""Two levers of a 4x faster training step, measured against today's step and rejected (they stay here, not in
 the package, so the measurement can be repeated).
 
 * ``grouped``: the 12 temporal modes' residual and offset convolutions as ONE convolution with ``groups=12``

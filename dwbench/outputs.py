@@ -1,4 +1,4 @@
-"""Outputs never destroy what a command reads or a file dwbench did not write (issue 16, "no self-destruction").
+"""Outputs never destroy what a command reads or a file dwbench did not write ("no self-destruction").
 
 Every command that writes a file checks its output path against its inputs before it starts: an output that is
 one of the inputs (``dwbench report RUN --out RUN/metrics.json``, ``prepare motion --out DIR/S11.npz``) is

@@ -1,4 +1,4 @@
-"""The version-2 synthetic detector: its keypoints, confidences and heatmaps tell one story (issue 12).
+"""The version-2 synthetic detector: its keypoints, confidences and heatmaps tell one story.
 
 * a store's synthetic keypoint is the decode of the store's own heatmap and its confidence that heatmap's peak;
 * the confidence does not depend on the sampled errors, only on causes a detector can see;

@@ -1,4 +1,4 @@
-"""``--device``: where torch work runs (issue 13). CPU tests check that the argument is honoured and refused where
+"""``--device``: where torch work runs. CPU tests check that the argument is honoured and refused where
 it cannot be; the CUDA test runs only where CUDA exists."""
 
 from __future__ import annotations

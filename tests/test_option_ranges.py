@@ -1,4 +1,4 @@
-"""Numeric options have declared ranges (issue 16): a value outside one is one line, exit 2, nothing written."""
+"""Numeric options have declared ranges: a value outside one is one line, exit 2, nothing written."""
 
 from __future__ import annotations
 

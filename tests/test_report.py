@@ -375,7 +375,7 @@ def test_cli_report(runs, tmp_path, capsys):
     assert "Examples:" in capsys.readouterr().out.split("Options:")[-1]
 
 
-# -- fair labels (issue 12) ----------------------------------------------------------------------
+# -- fair labels ----------------------------------------------------------------------
 
 def _labels(table):
     return [r.cells["method"] for s in table.sections for r in s.rows if r.origin == "run"]

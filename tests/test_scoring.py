@@ -1,4 +1,4 @@
-"""Strided scoring samples the whole clip (issue 13): every method scores the same evenly spread groups, about the
+"""Strided scoring samples the whole clip: every method scores the same evenly spread groups, about the
 same share of each clip's time at every interval."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Values read from a store are checked where they enter (issue 16): a damaged or hand-edited store gives one
+"""Values read from a store are checked where they enter: a damaged or hand-edited store gives one
 clear line naming the file, the sequence and the field, never a traceback or a silent NaN result."""
 
 from __future__ import annotations

@@ -263,7 +263,7 @@ def _sweep_cli(cfg: Path, out: Path) -> subprocess.CompletedProcess:
      "1,000,000 cells"),
 ], ids=["typo", "bool", "float", "range", "train-typo", "top-key", "run-list", "store-int", "huge"])
 def test_bad_sweep_is_refused_before_any_cell_starts(store, tmp_path, bad, says):
-    """A typo or a bad value anywhere in the grid: one line, exit 2, nothing started (issue 14)."""
+    """A typo or a bad value anywhere in the grid: one line, exit 2, nothing started."""
     cfg = tmp_path / "sweep.yaml"
     cfg.write_text(yaml.safe_dump({"store": str(store), **bad}))
     out = tmp_path / "out"

@@ -252,7 +252,7 @@ class Warper(WarperParams):
 
 
 class WarperStrided(WarperParams):
-    """The previous fast Warper (until 0.x of issue 13), kept as the reference of the training-step benchmark
+    """The strided-view Warper :class:`Warper` replaced, kept as the reference of the training-step benchmark
     and its tests: same parameters and output as :class:`Warper`, about 1.5x slower to train.
 
     The offset convs' output channels are permuted (and scaled) at call time so they emit, per joint,
