@@ -20,6 +20,9 @@ model:
   # Identity_3: (1, 64, 64, 39) logits, channel b = landmark b, 4 input px per cell (cell i covers input px
   # 4i - 0.5 .. 4i + 3.5, the crop affine's convention at 64 px).
   heatmap_output: Identity_3
+  # Identity_1: (1, 1) the pose flag, the probability (already past its sigmoid) that a person is in the crop
+  # (mediapipe drops its tracked box below 0.5); the --images crop search picks boxes by it.
+  presence_output: Identity_1
   heatmap_size: 64
   n_landmarks: 39
 

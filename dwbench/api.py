@@ -25,7 +25,8 @@ class Prediction:
 
     Attributes:
         frames: (N,) int, the output frames (the schedule's ``output_frames``).
-        poses: (N, J, 3) float32, mm, world frame, h36m17 joint order.
+        poses: (N, J, 3) float32, mm, world frame, h36m17 joint order; NaN for a joint the method could not
+            estimate (fewer than 2 views saw it).
         schedule: the :class:`dwbench.schedule.Schedule` the method saw (which view captured which frame).
     """
 
@@ -44,8 +45,8 @@ def predict(method: str, *, cameras: Sequence, keypoints: np.ndarray, confidence
         method: a registered method (``triangulate``, ``interp-slerp``, ``densewarper``, ...).
         cameras: V :class:`dwbench.Camera` (world -> camera, mm, original-image px), in view order.
         keypoints: (V, T, J, 2) px in each view's original image (h36m17 joints), one row per frame of every
-            view: the schedule decides which of them the method may read.
-        confidence: (V, T, J) in [0, 1] (default 1).
+            view: the schedule decides which of them the method may read. NaN marks a missed detection.
+        confidence: (V, T, J) in [0, 1] (default 1); 0 marks a missed detection (data_specs/store.md).
         heatmaps: optional (V, T, J, H, W) heatmaps with ``heatmap_affine`` (V, T, 2, 3) image px -> heatmap px;
             without them, heatmap methods read Gaussians rendered at the keypoints in crops around them.
         input, interval, window, seed: the schedule (:class:`dwbench.RunSpec`); fps: the frame rate (Hz).

@@ -193,8 +193,17 @@ def run_cmd(store, method, input_, interval, window, source, split, eval_stride,
     m = run(store, method, out=out, spec=spec, options=method_options(option, fill=fill, checkpoint=checkpoint),
             progress=not quiet, device=device)
     regime = f"window {m['window']}" if m.get("window") else f"interval {m['interval']}"
+    if m.get("no_gt3d"):
+        click.echo(f"{m['label']} ({m['input_type']}, {regime}): {m['no_gt3d']} -> {out}")
+        return
+    n_left_out = (m.get("excluded") or {}).get("poses", 0)
+    if m["mpjpe_mm"] is None:  # every scored pose has a joint the method could not estimate
+        click.echo(f"{m['label']} ({m['input_type']}, {regime}): no pose scored, all {n_left_out} have a joint "
+                   f"fewer than 2 views saw (NaN in predictions.h5) -> {out}")
+        return
+    left_out = f" ({n_left_out} left out: a joint fewer than 2 views saw)" if n_left_out else ""
     click.echo(f"{m['label']} ({m['input_type']}, {regime}): MPJPE {m['mpjpe_mm']['avg']:.2f} mm "
-               f"avg over {len(m['mpjpe_mm']['per_action'])} actions, {m['n_frames']} frames -> {out}")
+               f"avg over {len(m['mpjpe_mm']['per_action'])} actions, {m['n_frames']} frames{left_out} -> {out}")
 
 
 @cli.command("report", epilog="""\b
@@ -270,7 +279,10 @@ def _prepare_options(f):
     f = click.option("--source", "sources", multiple=True, default=("gt",), show_default=True,
                      help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N][,share=S] (S in [0, 1]: the "
                      "systematic share of sb-systematic's error), render:blazepose[,seed=N] (a real network on "
-                     "rendered people; the 'render' extra), or one the data provides.")(f)
+                     "rendered people; the 'render' extra), heatmaps:PATH (your own heatmaps: an .h5 with a group per "
+                     "sequence, a folder of per-sequence .h5/.npz files or one .npz; channels joined to h36m17 by "
+                     "name; data_specs/heatmaps.md; e.g. --source heatmaps:my_hrnet.h5), or one the data "
+                     "provides.")(f)
     f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
     f = click.option("--overwrite", is_flag=True, help="Replace a file at --out that is not a dwbench store (an "
                      "existing store is replaced anyway; an input never is).")(f)
@@ -293,7 +305,9 @@ def _build_options(opts: dict) -> dict:
 Examples:
   dwbench prepare sample --out runs/sample.h5 --source gt --source synthetic:sb-like
   dwbench prepare motion --motion-dir ../shared/data/h36m_motion --source synthetic:sb-like --out runs/motion.h5
-  dwbench prepare sample --out runs/sys.h5 --source synthetic:sb-systematic,share=0.25""")
+  dwbench prepare sample --out runs/sys.h5 --source synthetic:sb-systematic,share=0.25
+  dwbench prepare sample --out runs/mine.h5 --source gt --source heatmaps:my_hrnet.h5 --heatmaps dense
+  dwbench prepare custom --calibration rig.yaml --keypoints cam0.json --keypoints cam1.json --out runs/rec.h5""")
 def prepare_group():
     """Turn a dataset into a dwbench store (HDF5; see data_specs/store.md).
 
@@ -415,6 +429,62 @@ def prepare_3dhp_cmd(out, root, views, test, subjects, **build_opts):
     click.echo(f"wrote {path}")
 
 
+@prepare_group.command("custom", epilog="""\b
+Examples:
+  dwbench prepare custom --calibration rig.yaml --keypoints cam0.json --keypoints cam1.json \\
+      --keypoints cam2.json --gt3d mocap.npy --fps 50 --action Walking --out runs/mine.h5
+  dwbench prepare custom --calibration rig.json --keypoints views.npy --out runs/mine_nogt.h5
+  dwbench prepare custom --calibration rig.yaml --keypoints c0.json --keypoints c1.json --timing timestamp \\
+      --fps 100 --out runs/interleaved.h5
+  dwbench prepare custom --calibration rig.yaml --images cam0/ --images cam1.mp4 --images cam2/ --out runs/vid.h5
+  dwbench run --store runs/mine.h5 --method triangulate --input full --source detections --out runs/mine_tri""")
+@_prepare_options
+@click.option("--calibration", required=True, type=click.Path(dir_okay=False),
+              help="OpenCV calibration: YAML/XML of cv2.FileStorage or JSON (data_specs/custom.md).")
+@click.option("--keypoints", multiple=True, type=click.Path(dir_okay=False),
+              help="2D detections of one view (repeat once per camera, in the calibration's order): COCO JSON, "
+                   "mmpose inferencer JSON, or npy (T, J, 3) / (V, T, J, 3).")
+@click.option("--images", multiple=True, type=click.Path(),
+              help="Instead of --keypoints: one view's image folder or video (repeat once per camera, in the "
+                   "calibration's order), seen by the packaged BlazePose -> the 2D source `blazepose` (needs the "
+                   "render extra).")
+@click.option("--gt3d", type=click.Path(dir_okay=False), default=None,
+              help="Optional ground truth npy (T, 17, 3), mm, the calibration's world frame, h36m17 order.")
+@click.option("--fps", type=POSITIVE, default=50.0, show_default=True, help="Frame rate of the store (Hz).")
+@click.option("--timing", type=click.Choice(["frame", "timestamp"]), default="frame", show_default=True,
+              help="Frames from the files' frame ids, or from each detection's timestamp_ms at --fps.")
+@click.option("--t0-ms", type=float, default=None,
+              help="With --timing timestamp: the time of frame 0 [default: the earliest detection].")
+@click.option("--layout", default=None,
+              help="Joint layout of the keypoints (coco17, h36m17, ...) [default: a COCO file's category names, "
+                   "else coco17].")
+@click.option("--subject", default="custom", show_default=True, help="Subject label of the sequence.")
+@click.option("--action", default="recording", show_default=True, help="Action label of the sequence.")
+@click.option("--split", type=click.Choice(["train", "test", "other"]), default="test", show_default=True,
+              help="Split of the sequence (dwbench run reads test by default).")
+@click.pass_context
+def prepare_custom_cmd(ctx, out, calibration, keypoints, images, gt3d, fps, timing, t0_ms, layout, subject, action,
+                       split, **build_opts):
+    """Your own multi-camera recording: an OpenCV calibration, one keypoint file per view and optional 3D
+    ground truth -> a store with the 2D source `detections` (h36m17; a frame without a detection has
+    confidence 0). --source adds sources beside it (gt, synthetic:... need --gt3d); crops are around the GT
+    joints with --gt3d, else around the detections. With --images instead: BlazePose on the frames (a two-pass
+    crop from the images alone) -> the 2D source `blazepose` with the network's heatmaps."""
+    from click.core import ParameterSource
+
+    from .data.converters.custom import prepare_custom
+
+    opts = _build_options(build_opts)
+    if ctx.get_parameter_source("sources") == ParameterSource.DEFAULT:
+        opts["sources"] = None  # the detections only (the shared default, gt, needs ground truth)
+    if ctx.get_parameter_source("crop_from") == ParameterSource.DEFAULT:
+        opts["crop_from"] = None
+    path = prepare_custom(calibration, list(keypoints), out, gt3d=gt3d, fps=fps, timing=timing, t0_ms=t0_ms,
+                          layout=layout, subject=subject, action=action, split=split, images=list(images),
+                          **opts)
+    click.echo(f"wrote {path}")
+
+
 @cli.command("train", epilog="""\b
 Examples:
   dwbench train --method interp-mcc --store runs/sample.h5 --input sync --interval 6 --out runs/mcc6
@@ -456,6 +526,26 @@ def train_cmd(method, store, source, input_, interval, epochs, max_steps, val_ev
     val = {k: round(v, 3) for k, v in last.items() if k.startswith("val_") and isinstance(v, float)}
     loss_now = last.get("loss", float("nan"))
     click.echo(f"trained {method}: {last.get('step', 0)} steps, loss {loss_now:.4g} {val} -> {out}")
+
+
+@cli.command("import-checkpoint", epilog="""\b
+Example (the released Human3.6M model; its Warpers expect 96 px heatmaps of 384 px crops):
+  dwbench import-checkpoint h36m.pth.tar --out runs/dw_official
+  dwbench prepare h36m ... --heatmap-size 96 --crop 384 --out runs/h36m96.h5
+  dwbench run --store runs/h36m96.h5 --method densewarper --input sparse --interval 1 \\
+      --checkpoint runs/dw_official --out runs/dw_official_run""")
+@click.argument("checkpoint", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Training folder to write (model.pt).")
+def import_checkpoint_cmd(checkpoint, out):
+    """Turn the official DenseWarper CHECKPOINT (lingli1724/DenseWarper-ICLR2026 h36m.pth.tar) into a densewarper
+    training folder, as `dwbench train --option arch=official` writes (read as data only; backbone ignored)."""
+    from .methods.densewarper.official import import_official
+
+    rec = import_official(checkpoint, out)
+    arch, imp = rec["config"]["arch"], rec["config"]["imported"]
+    click.echo(f"imported {imp['warpers']} ({arch['channels']} channels, {arch['blocks']} blocks, "
+               f"{imp['heatmap_channels']} -> {arch['n_joints']} joints; {arch['heatmap_size']} px heatmaps) from "
+               f"{imp['sha256']} -> {out}")
 
 
 def _exit_if_failed(failed: list[str], what: str, how: str) -> None:

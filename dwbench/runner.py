@@ -30,6 +30,8 @@ from .schedule import Schedule, scored_mask
 METRICS_SCHEMA_VERSION = 1
 # metrics.json key -> per-frame metric; all root-relative ones use the store's root joint.
 METRIC_KEYS = ("mpjpe_mm", "mpjpe_abs_mm", "p_mpjpe_mm", "n_mpjpe_mm", "mpjve_mm", "pck150", "auc")
+#: metrics.json's ``no_gt3d`` (and what ``dwbench run`` prints) when no sequence of the split has 3D ground truth
+NO_GT3D = "no ground truth 3D in the store: no error can be computed (predictions are written to predictions.h5)"
 
 
 def frame_metrics(pred: np.ndarray, gt: np.ndarray, frames: np.ndarray, root: int = 0) -> dict[str, np.ndarray]:
@@ -151,9 +153,9 @@ def _predict_scored(m: Method, seq, spec: RunSpec, sched: Schedule, gt: np.ndarr
     if pred.shape != gt.shape:
         raise DwbenchError(f"method {m.name!r} returned poses of shape {pred.shape} for {name}; "
                            f"expected {gt.shape} (N_out, J, 3)")
-    if not np.all(np.isfinite(pred[scored])):
-        raise DwbenchError(f"method {m.name!r} returned NaN or inf poses for {name} (too few views "
-                           f"captured for any estimate?)")
+    if np.isinf(pred[scored]).any():
+        raise DwbenchError(f"method {m.name!r} returned infinite poses for {name}")
+    # NaN is a joint the method could not estimate (fewer than 2 views saw it): kept, left out of the metrics
     # Scored from the float32 that is written, so predictions.h5 reproduces metrics.json exactly.
     return pred.astype(np.float32)
 
@@ -186,7 +188,7 @@ def _summary(m: Method, store, names: list[str], spec: RunSpec, options: dict, p
     if trained:  # where the training curve lives (dwbench report --plots draws it)
         result["train_dir"] = str(trained[0].parent.resolve())
     for k in METRIC_KEYS:
-        values = np.concatenate(per_frame[k])
+        values = np.concatenate(per_frame[k]) if per_frame[k] else np.zeros(0)
         ok = np.isfinite(values)  # mpjve has no value at each sequence's first output
         result[k] = metrics.aggregate_per_action(values[ok], actions[ok]) if ok.any() else None
     return result
@@ -198,6 +200,7 @@ def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, pro
     per_frame: dict[str, list[np.ndarray]] = {k: [] for k in METRIC_KEYS}
     actions: list[np.ndarray] = []
     per_sequence: dict[str, float] = {}
+    excluded = {"poses": 0, "joints": 0}
     config = {"method": m.name, "options": {k: str(v) for k, v in options.items()}, **spec.as_dict()}
     trained = _checkpoint_files(options)
     prov = provenance(config=config, seed=spec.seed, inputs=[store.path, *trained])
@@ -216,14 +219,23 @@ def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, pro
             scored = scored_mask(sched, spec.eval_stride)
             pred = _predict_scored(m, seq, spec, sched, gt, scored)
             _write_sequence(f, seq, sched, pred, gt, scored)
+            if not seq.has_gt3d:  # a recording without ground truth: predictions only, nothing to score
+                per_sequence[name] = None
+                bar.advance(task)
+                continue
             # scored frames only (velocities across the gaps between scored groups are per frame of gap), so
             # every method is scored on the same frames whether or not it predicted the others
-            fm = frame_metrics(pred[scored].astype(np.float64), gt[scored].astype(np.float64),
-                               sched.output_frames[scored], store.root_joint)
+            # a pose with a joint the method could not estimate (NaN) is left out of every metric, and counted
+            complete = np.isfinite(pred[scored]).all(axis=(1, 2))
+            excluded["poses"] += int((~complete).sum())
+            excluded["joints"] += int(np.isnan(pred[scored]).any(axis=-1).sum())
+            keep = np.flatnonzero(scored)[complete]
+            fm = frame_metrics(pred[keep].astype(np.float64), gt[keep].astype(np.float64),
+                               sched.output_frames[keep], store.root_joint)
             for k in METRIC_KEYS:
                 per_frame[k].append(fm[k])
-            actions.append(np.full(int(scored.sum()), seq.action, dtype=object))
-            per_sequence[name] = float(fm["mpjpe_mm"].mean()) if scored.any() else float("nan")
+            actions.append(np.full(keep.size, seq.action, dtype=object))
+            per_sequence[name] = float(fm["mpjpe_mm"].mean()) if keep.size else None
             bar.advance(task)
         f.flush()
         image = f.id.get_file_image()
@@ -232,10 +244,13 @@ def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, pro
     except OSError as e:
         raise DwbenchError(f"cannot write predictions.h5: {e.strerror}", tmp.parent) from None
 
-    all_actions = np.concatenate(actions)
-    if all_actions.size == 0:
+    all_actions = np.concatenate(actions) if actions else np.zeros(0, dtype=object)
+    if all_actions.size == 0 and actions and not excluded["poses"]:
         raise DwbenchError(f"no output frame was scored (eval stride {spec.eval_stride})")
     result = _summary(m, store, names, spec, options, per_frame, all_actions, trained)
+    result["excluded"] = excluded
+    if not actions:  # every metric null, and why
+        result["no_gt3d"] = NO_GT3D
     sched0 = next(iter(schedules.values())).params()
     sched0.pop("n_frames")
     result.update(model=m.describe(), schedule=sched0, per_sequence_mpjpe_mm=per_sequence, provenance=prov)

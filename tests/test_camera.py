@@ -187,7 +187,9 @@ def test_world_camera_round_trip_and_serialisation():
     (dict(K=np.zeros((3, 3))), "singular"),
     (dict(t=[0.0, np.nan, 0.0]), "NaN"),
     (dict(dist=[0.0, 0.0]), "5 coefficients"),
-    (dict(dist_model="fisheye"), "unknown distortion"),
+    (dict(dist_model="kannala"), "unknown distortion"),
+    (dict(dist=np.zeros(5), dist_model="fisheye"), "4 coefficients"),
+    (dict(dist=np.zeros(6), dist_model="opencv"), "5 or 8 or 12 coefficients"),
 ])
 def test_camera_rejects_bad_parameters(kwargs, match):
     good = dict(K=np.diag([1000.0, 1000.0, 1.0]), R=np.eye(3), t=np.zeros(3))

@@ -107,8 +107,9 @@ def test_stream_equals_batch_sliding(store, trained):
         d = m.describe()
     np.testing.assert_allclose(streamed, batch, atol=1e-3)  # mm; batched convolutions round differently
     # the first 3 captures come from the first block group; later ones differ from block groups (causal)
-    np.testing.assert_allclose(batch[:3], block[:3], atol=1e-4)
-    assert np.abs(batch[4:] - block[4:]).max() > 0
+    # (the same float32 rounding: a batch of 1 and of B take different convolution kernels on some CPUs)
+    np.testing.assert_allclose(batch[:3], block[:3], atol=1e-3)
+    assert np.abs(batch[4:] - block[4:]).max() > 0.01
     assert d["latency_ms"] > 0 and d["latency_p95_ms"] >= d["latency_ms"] and d["poses_per_second"] > 0
     assert m.label == "DenseWarper (streaming)"  # its own row beside the batch one in the efficiency table
 

@@ -9,15 +9,19 @@ the mean of their peaks. Heatmap px have pixel centres at integers (the crop aff
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.metadata
 import importlib.util
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import DwbenchError
+from .heatmaps import midpoint_distribution
 from .specs import load_yaml, skeleton
 
 
@@ -82,6 +86,24 @@ def model_path() -> Path:
     return path
 
 
+@contextlib.contextmanager
+def _native_stderr_silenced():
+    """Drop what native code writes to file descriptor 2 inside the block.
+
+    TFLite's C++ runtime announces its XNNPACK delegate on stderr in every worker process; that line is noise
+    between a progress bar and the result, and Python's ``sys.stderr`` cannot catch it.
+    """
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 class Detector:
     """The landmark network on 256-px crops: :meth:`heatmap_logits` (N, 256, 256, 3) RGB [0, 1] ->
     (N, 39, 64, 64) float32 logits. One interpreter, ``threads`` CPU threads (XNNPACK)."""
@@ -95,10 +117,12 @@ class Detector:
         self.lo, self.hi = (float(v) for v in m["input_range"])
         self.size = int(m["input_size"])
         self.interpreter = Interpreter(model_path=str(self.path), num_threads=int(threads))
-        self.interpreter.allocate_tensors()
+        with _native_stderr_silenced():
+            self.interpreter.allocate_tensors()
         self.input = self.interpreter.get_input_details()[0]["index"]
         outputs = {d["name"]: d["index"] for d in self.interpreter.get_output_details()}
         self.output = outputs[m["heatmap_output"]]
+        self.presence_output = outputs[m["presence_output"]]
 
     def heatmap_logits(self, images: np.ndarray) -> np.ndarray:
         """(N, 256, 256, 3) float RGB in [0, 1] -> (N, 39, 64, 64) float32 heatmap logits."""
@@ -112,6 +136,12 @@ class Detector:
             self.interpreter.invoke()
             out.append(self.interpreter.get_tensor(self.output)[0].transpose(2, 0, 1).copy())
         return np.stack(out) if out else np.zeros((0, 39, 64, 64), np.float32)
+
+    def logits_and_presence(self, image: np.ndarray) -> tuple[np.ndarray, float]:
+        """One crop (256, 256, 3) float RGB in [0, 1] -> its (39, 64, 64) float32 heatmap logits and the pose flag
+        (the probability in [0, 1] that a person is in the crop)."""
+        logits = self.heatmap_logits(np.asarray(image)[None])[0]
+        return logits, float(self.interpreter.get_tensor(self.presence_output).reshape(-1)[0])
 
 
 @functools.lru_cache(maxsize=2)
@@ -127,37 +157,6 @@ def softmax_maps(logits: np.ndarray) -> np.ndarray:
     z = np.asarray(logits, np.float32)
     e = np.exp(z - z.max(axis=(-2, -1), keepdims=True))
     return e / e.sum(axis=(-2, -1), keepdims=True)
-
-
-def midpoint_distribution(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Distribution of the midpoint of two independent points with distributions ``p``, ``q`` (*, H, W) on the
-    pixel grid: the convolution (the distribution of their sum, on the doubled grid), binned back to (*, H, W)
-    with a tent (sum index s -> midpoint s / 2, odd s split half-half between its neighbours), so its mean is
-    exactly the mean of the two means (up to mass beyond the grid's edge). Float32 (round-off ~1e-7 of the peak;
-    the FFT 2.7x faster than in float64 here), sums to 1."""
-    import scipy.fft
-
-    H, W = np.shape(p)[-2:]
-    shape = (2 * H, 2 * W)
-    fp = scipy.fft.rfft2(np.asarray(p, np.float32), shape)
-    fq = scipy.fft.rfft2(np.asarray(q, np.float32), shape)
-    c = scipy.fft.irfft2(fp * fq, shape)[..., :2 * H - 1, :2 * W - 1]
-    c = np.maximum(c, np.float32(0))                           # FFT round-off below zero
-    c = _tent_bin(c, -2)
-    c = _tent_bin(c, -1)
-    return c / np.maximum(c.sum(axis=(-2, -1), keepdims=True), np.float32(1e-30))
-
-
-def _tent_bin(c: np.ndarray, axis: int) -> np.ndarray:
-    """Sum-grid index s (2n - 1 values along ``axis``) -> midpoint grid (n values): ``b[z] = c[2z] +
-    (c[2z - 1] + c[2z + 1]) / 2``."""
-    c = np.moveaxis(c, axis, -1)
-    even, odd = c[..., 0::2], c[..., 1::2]                     # n and n - 1 values
-    b = even.copy()
-    half = np.float32(0.5) * odd
-    b[..., 1:] += half
-    b[..., :-1] += half
-    return np.moveaxis(b, -1, axis)
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -204,4 +203,7 @@ def h36m17_heatmaps(logits: np.ndarray) -> np.ndarray:
         dist, peak = point(key)
         m = dist * (peak / dist.max(axis=(-2, -1))).astype(np.float32)[..., None, None]
         maps.append(np.where(m >= (floor * peak).astype(np.float32)[..., None, None], m, np.float32(0)))
+    # ``point`` refers to itself through its closure: a cycle that would keep every block's maps alive until
+    # the garbage collector runs
+    cache.clear()
     return np.stack(maps, axis=-3).astype(np.float32)

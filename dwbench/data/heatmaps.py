@@ -42,8 +42,8 @@ def default_sigma(heatmap_size: int) -> float:
     return float(heatmap_size) / 32.0
 
 
-def crop_boxes(keypoints: np.ndarray, padding: float = CROP_PADDING, min_side_px: float = 16.0
-               ) -> tuple[np.ndarray, np.ndarray]:
+def crop_boxes(keypoints: np.ndarray, padding: float = CROP_PADDING, min_side_px: float = 16.0,
+               seen: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Square crop box around each pose's 2D joints.
 
     Args:
@@ -51,6 +51,8 @@ def crop_boxes(keypoints: np.ndarray, padding: float = CROP_PADDING, min_side_px
         padding: side = ``padding * max(width, height)`` of the joints' bounding box.
         min_side_px: lower bound of the side, so that a degenerate pose (all joints at one point) still has a
             finite crop.
+        seen: optional (*, J) bool, the joints the box is fitted to (a missed detection's placeholder position is
+            not one); a pose with none seen is fitted to all its joints.
 
     Returns:
         centres (*, 2) px (the bounding box centre) and sides (*,) px.
@@ -58,7 +60,12 @@ def crop_boxes(keypoints: np.ndarray, padding: float = CROP_PADDING, min_side_px
     kp = np.asarray(keypoints, dtype=np.float64)
     if kp.ndim < 2 or kp.shape[-1] != 2:
         raise DwbenchError(f"crop_boxes: keypoints must be (*, J, 2), got {kp.shape}")
-    lo, hi = kp.min(axis=-2), kp.max(axis=-2)
+    if seen is not None:
+        use = np.asarray(seen, dtype=bool)
+        use = (use | ~use.any(axis=-1, keepdims=True))[..., None]
+        lo, hi = np.where(use, kp, np.inf).min(axis=-2), np.where(use, kp, -np.inf).max(axis=-2)
+    else:
+        lo, hi = kp.min(axis=-2), kp.max(axis=-2)
     centres = (lo + hi) / 2.0
     sides = np.maximum(padding * (hi - lo).max(axis=-1), min_side_px)
     return centres, sides
@@ -234,6 +241,39 @@ def decode_heatmaps(hm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x = ix + offset(ix, W, 1)
     y = iy + offset(iy, H, W)
     return np.stack([x, y], axis=-1).astype(np.float32), maxval.astype(np.float32)
+
+
+# -- derived joints' maps (a midpoint of two joints: BlazePose's pelvis, an imported COCO model's) ----------
+
+def midpoint_distribution(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Distribution of the midpoint of two independent points with distributions ``p``, ``q`` (*, H, W) on the
+    pixel grid: the convolution (the distribution of their sum, on the doubled grid), binned back to (*, H, W)
+    with a tent (sum index s -> midpoint s / 2, odd s split half-half between its neighbours), so its mean is
+    exactly the mean of the two means (up to mass beyond the grid's edge). Float32 (round-off ~1e-7 of the peak;
+    the FFT 2.7x faster than in float64 here), sums to 1."""
+    import scipy.fft
+
+    H, W = np.shape(p)[-2:]
+    shape = (2 * H, 2 * W)
+    fp = scipy.fft.rfft2(np.asarray(p, np.float32), shape)
+    fq = scipy.fft.rfft2(np.asarray(q, np.float32), shape)
+    c = scipy.fft.irfft2(fp * fq, shape)[..., :2 * H - 1, :2 * W - 1]
+    c = np.maximum(c, np.float32(0))                           # FFT round-off below zero
+    c = _tent_bin(c, -2)
+    c = _tent_bin(c, -1)
+    return c / np.maximum(c.sum(axis=(-2, -1), keepdims=True), np.float32(1e-30))
+
+
+def _tent_bin(c: np.ndarray, axis: int) -> np.ndarray:
+    """Sum-grid index s (2n - 1 values along ``axis``) -> midpoint grid (n values): ``b[z] = c[2z] +
+    (c[2z - 1] + c[2z + 1]) / 2``."""
+    c = np.moveaxis(c, axis, -1)
+    even, odd = c[..., 0::2], c[..., 1::2]                     # n and n - 1 values
+    b = even.copy()
+    half = np.float32(0.5) * odd
+    b[..., 1:] += half
+    b[..., :-1] += half
+    return np.moveaxis(b, -1, axis)
 
 
 # -- the decoder every heatmap method and the synthetic detector share ---------------------------

@@ -9,7 +9,6 @@ detector's own heatmaps keep their own affine.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import os
 from pathlib import Path
 from typing import Iterable
@@ -46,6 +45,9 @@ def parse_source(source: str) -> tuple[str, str, dict]:
     ``("heatmaps:<file stem>", "heatmaps", {"path": PATH})``; anything else is a source a converter read
     (``"cpn"``).
     """
+    if source.strip().startswith("heatmaps:"):                 # a path: its spaces are its own
+        path = Path(source.strip()[len("heatmaps:"):])
+        return f"heatmaps:{path.stem}", "heatmaps", {"path": path}
     source = source.strip().replace(" ", "")
     if not source:
         raise DwbenchError("empty 2D source name")
@@ -73,9 +75,6 @@ def parse_source(source: str) -> tuple[str, str, dict]:
         from .render_source import parse_render
 
         return source, "render", parse_render(source[len("render:"):])
-    if source.startswith("heatmaps:"):
-        path = Path(source[len("heatmaps:"):])
-        return f"heatmaps:{path.stem}", "heatmaps", {"path": path}
     return source, "given", {}
 
 
@@ -87,37 +86,17 @@ def _share(source: str, value: str) -> float:
         raise DwbenchError(f"source {source!r}: share must be a number in [0, 1], got {value!r}") from None
 
 
-@functools.lru_cache(maxsize=2)
-def _heatmap_file(path: Path):
-    try:
-        return np.load(path)
-    except (OSError, ValueError) as e:
-        raise DwbenchError(f"cannot read the heatmap file: {e}", path) from None
-
-
 def heatmap_source(seq: SequenceData, path: Path) -> Source2D:
-    """A SimpleBaseline-style heatmap source: ``path`` is an npz holding, for each sequence ``<subject>/<action>_<sub>``
-    (e.g. ``S9/Walking_1``), ``<seq>/heatmaps`` (V, T, J, H, W) and ``<seq>/affine`` (V, T, 2, 3) image px ->
-    heatmap px. The heatmaps are kept (dense) and decoded to image px by argmax with sub-pixel refinement
-    (:func:`dwbench.data.heatmaps.decode_heatmaps`); the confidence is the peak value clipped to [0, 1]."""
-    from ..geometry.camera import apply_affine, invert_affine
-    from .heatmaps import decode_heatmaps
+    """A researcher's own heatmaps (``--source heatmaps:PATH``, the format of ``data_specs/heatmaps.md``): an HDF5
+    file with a group per sequence, a folder of one file per sequence or one npz with ``<seq>/heatmaps`` keys;
+    channels joined to h36m17 by name, maps padded to square. The heatmaps stay lazy (read in frame blocks by the
+    store writer, :class:`dwbench.data.heatmap_import.ImportedHeatmaps`); the keypoints are their argmax with
+    sub-pixel refinement through the inverse affine, the confidence the peak clipped to [0, 1]."""
+    from .heatmap_import import ImportedHeatmaps
 
-    z = _heatmap_file(Path(path))
-    key_h, key_a = f"{seq.name}/heatmaps", f"{seq.name}/affine"
-    if key_h not in z.files or key_a not in z.files:
-        raise DwbenchError(f"no '{key_h}' and '{key_a}' arrays for sequence {seq.name}", path)
-    hm, affine = np.asarray(z[key_h], dtype=np.float32), np.asarray(z[key_a], dtype=np.float64)
-    V, T, J = seq.n_views, seq.n_frames, seq.gt3d.shape[1]
-    if hm.ndim != 5 or hm.shape[:3] != (V, T, J) or affine.shape != (V, T, 2, 3):
-        raise DwbenchError(f"{seq.name}: heatmaps must be (V={V}, T={T}, J={J}, H, W) with affine (V, T, 2, 3), "
-                           f"got {hm.shape} and {affine.shape}", path)
-    if not (np.all(np.isfinite(hm)) and np.all(np.isfinite(affine))):
-        raise DwbenchError(f"{seq.name}: heatmaps or affines have NaN or inf values", path)
-    coords, peak = decode_heatmaps(hm)                                   # (V, T, J, 2) heatmap px
-    uv = apply_affine(invert_affine(affine), coords)
-    return Source2D(keypoints=uv.astype(np.float32), confidence=np.clip(peak, 0, 1).astype(np.float32),
-                    heatmaps=hm.astype(np.float16), heatmap_affine=affine.astype(np.float32),
+    hm = ImportedHeatmaps(path, seq.name, seq.n_views, seq.n_frames)
+    kp, conf = hm.decode()
+    return Source2D(keypoints=kp, confidence=conf, heatmaps=hm, heatmap_affine=hm.affine.astype(np.float32),
                     attrs={"kind": "heatmaps", "file": Path(path).name})
 
 
@@ -159,11 +138,15 @@ def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, 
     if src.heatmaps is not None:
         if src.heatmap_affine is None:
             raise DwbenchError("a source with its own heatmaps must give their heatmap_affine")
-        hm = np.asarray(src.heatmaps)
+        hm = src.heatmaps if hasattr(src.heatmaps, "shape") else np.asarray(src.heatmaps)  # lazy: read in blocks
         return SourceHeatmaps(mode="dense", size=int(hm.shape[-1]), crop_size=crop_size,
                               affine=np.asarray(src.heatmap_affine), dense=hm)
     if params is None:
-        modes = gt_modes(src.keypoints) if src.modes is None else np.asarray(src.modes, dtype=np.float32)
+        if src.modes is None:
+            modes = gt_modes(src.keypoints)
+            modes[..., 3] *= (np.asarray(src.confidence) > 0)[..., None]   # a joint not seen: an empty heatmap
+        else:
+            modes = np.asarray(src.modes, dtype=np.float32)
         params = heatmap_params(modes, affine, sigma)
     return SourceHeatmaps(mode=mode, size=size, crop_size=crop_size, affine=affine, params=params,
                           truncate=truncate)
@@ -218,7 +201,9 @@ def _store_plan(dataset: str, sources: list[str], heatmaps: str, heatmap_size: i
         options["crop_from"] = crop_from
     full_config = {**(config or {}), **options}
     # a heatmaps:PATH source is an input like the dataset's files: its hash goes into provenance and the part key
-    heatmap_files = [opts["path"] for _, kind, opts in parsed if kind == "heatmaps"]
+    from .heatmap_import import files_of
+
+    heatmap_files = [f for _, kind, opts in parsed if kind == "heatmaps" for f in files_of(opts["path"])]
     prov = provenance(full_config, seed, [*inputs, *heatmap_files])
     key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
                        "version": prov["version"]})
@@ -362,13 +347,14 @@ def _with_sources(seq: SequenceData, sources: list[str], *, heatmaps: str, size:
     gt2d = gt_keypoints(seq)
     affine = heatmap_affines(*crop_boxes(gt2d), size)
     out = SequenceData(subject=seq.subject, action=seq.action, subaction=seq.subaction, gt3d=seq.gt3d,
-                       cameras=seq.cameras, fps=seq.fps, split=seq.split)
+                       cameras=seq.cameras, fps=seq.fps, split=seq.split, has_gt3d=seq.has_gt3d)
     hms: dict[str, SourceHeatmaps] = {}
     for source in sources:
         name = parse_source(source)[0]
         src = make_source(seq, source, gt2d, seed)
         # with crop_from=source a detector's box comes from its own main modes (its answer needs the crop)
-        own = affine if crop_from == "gt" else heatmap_affines(*crop_boxes(src.keypoints), size)
+        own = affine if crop_from == "gt" else heatmap_affines(
+            *crop_boxes(src.keypoints, seen=src.confidence > 0), size)
         params = None
         if src.answer_is_heatmap:
             from .synthetic import read_out

@@ -23,7 +23,7 @@ from ..errors import ENVIRONMENT_ERRNOS, DwbenchError, EnvironmentFault, write_e
 from ..geometry.camera import Camera
 from ..outputs import fsync_path
 from .heatmaps import DEFAULT_TRUNCATE, render_heatmaps, to_float16
-from .sequence import SequenceData
+from .sequence import SequenceData, mark_missing
 
 SCHEMA = "dwbench-store"
 SCHEMA_VERSION = 1
@@ -242,6 +242,12 @@ class Store:
             names.update(self._f["sequences"][n].get("sources", {}).keys())
         return sorted(names)
 
+    @property
+    def has_gt3d(self) -> bool:
+        """Whether every sequence has 3D ground truth (a recording prepared without one has attribute
+        ``has_gt3d`` = 0)."""
+        return all(self.sequence(n).has_gt3d for n in self._meta)
+
     def close(self) -> None:
         self._cache.clear()
         if self._f.id.valid:
@@ -273,6 +279,9 @@ class Sequence:
         self.n_frames: int = _whole(a, "n_frames", name, path, minimum=1)
         self.n_views: int = store.n_views
         self.fps: float = store.fps
+        #: False for a recording without 3D ground truth (``gt3d`` is all NaN: nothing can be scored)
+        self.has_gt3d: bool = bool(_whole(a, "has_gt3d", name, path, minimum=0, below=2)) if "has_gt3d" in a \
+            else True
         self._cameras: list[Camera] | None = None
         self._gt3d: np.ndarray | None = None
         self._small: dict[tuple[str, str], np.ndarray] = {}
@@ -297,9 +306,10 @@ class Sequence:
 
     @property
     def gt3d(self) -> np.ndarray:
-        """(T, J, 3) float32 ground-truth joints, mm, world frame."""
+        """(T, J, 3) float32 ground-truth joints, mm, world frame (all NaN where ``has_gt3d`` is False)."""
         if self._gt3d is None:
-            self._gt3d = checked_array(self._g["gt3d"][()], f"{self.name}/gt3d", self._store.path)
+            self._gt3d = checked_array(self._g["gt3d"][()], f"{self.name}/gt3d", self._store.path,
+                                       finite=self.has_gt3d)
         return self._gt3d
 
     # -- 2D sources -----------------------------------------------------------------------------
@@ -333,13 +343,14 @@ class Sequence:
         return self._small[(source, key)]
 
     def keypoints(self, source: str) -> tuple[np.ndarray, np.ndarray]:
-        """2D joints (V, T, J, 2) px in the original images, and confidence (V, T, J) in [0, 1]."""
+        """2D joints (V, T, J, 2) px in the original images, and confidence (V, T, J) in [0, 1]; confidence 0 is a
+        joint not seen (a NaN keypoint, which another tool's store may hold for it, reads as that: Source2D)."""
         where = f"{self.name}/sources/{source}"
+        kp, conf = mark_missing(self._read_small(source, "keypoints"), self._read_small(source, "confidence"))
         # the writer never stores non-finite values: a damaged or hand-edited store
-        kp = checked_array(self._read_small(source, "keypoints"), f"{where}/keypoints", self._store.path)
+        kp = checked_array(kp, f"{where}/keypoints", self._store.path)
         # >= 0 (a detector's heatmap peak may exceed 1 by a few % where two modes overlap: Source2D)
-        conf = checked_array(self._read_small(source, "confidence"), f"{where}/confidence", self._store.path,
-                             lo=0.0)
+        conf = checked_array(conf, f"{where}/confidence", self._store.path, lo=0.0)
         return kp, conf
 
     def heatmap_mode(self, source: str) -> str:
@@ -394,8 +405,12 @@ class Sequence:
             raise DwbenchError(f"{self.name}: view/frame index out of range "
                                f"(V={self.n_views}, T={self.n_frames})", self._store.path)
         mode = self.heatmap_mode(source)
+        # a joint not seen (confidence 0) has an empty heatmap, whatever its placeholder would render
+        unseen = ~(self._read_small(source, "confidence")[views, frames] > 0) if mode != "none" else None
         if mode == "params":
             params = self._read_small(source, "heatmap_params")[views, frames]
+            if unseen.any():
+                params[unseen, :, 3] = 0.0   # (a copy: fancy indexing)
             return to_float16(render_heatmaps(params, self.heatmap_size(source),
                                               self.heatmap_truncate(source))).astype(np.float32)
         if mode == "dense":
@@ -410,6 +425,7 @@ class Sequence:
                 else:
                     uniq, inv = np.unique(fr, return_inverse=True)
                     out[sel] = ds[int(v), uniq][inv]
+            out[unseen] = 0.0
             return out
         raise DwbenchError(f"{self.name}: source {source!r} has no heatmaps (mode 'none'); "
                            f"prepare the store with --heatmaps params or dense", self._store.path)
@@ -620,6 +636,8 @@ class StoreWriter:
         g.attrs["subaction"] = int(seq.subaction)
         g.attrs["split"] = seq.split
         g.attrs["n_frames"] = int(seq.n_frames)
+        if not seq.has_gt3d:  # only then, so that stores with ground truth keep their bytes
+            g.attrs["has_gt3d"] = 0
         _create(g, "gt3d", np.asarray(seq.gt3d, dtype=np.float32))
         c = g.create_group("cameras")
         cams = seq.cameras

@@ -18,7 +18,8 @@ def inspect_store(path: str | os.PathLike) -> dict:
         dict with ``path``, ``dataset``, ``fps``, ``n_views``, ``size_bytes``, ``subjects`` (name -> split),
         ``actions`` (sorted), ``n_sequences``, ``n_frames`` (total), ``sources``: name -> ``{"mean_error_px",
         "heatmap_mode", "heatmap_size", "reference"}`` where the error is the mean 2D distance (px, original
-        images, all views and frames) to the ``gt`` source, or to the projection of ``gt3d`` when there is none;
+        images, every view and frame where the source saw the joint: confidence > 0) to the ``gt`` source, or to
+        the projection of ``gt3d`` when there is none;
         ``cameras`` (the camera names in view order) and ``sequences``: one ``{"name", "subject", "action",
         "split", "n_frames"}`` per sequence, what a file of one's own heatmaps or detections must match.
     """
@@ -45,10 +46,12 @@ def inspect_store(path: str | os.PathLike) -> dict:
             else:
                 ref = np.stack([project(cam, seq.gt3d) for cam in seq.cameras])
             for src in seq.sources:
-                kp = seq.keypoints(src)[0]
-                d = np.linalg.norm(kp.astype(np.float64) - ref, axis=-1)
+                kp, conf = seq.keypoints(src)
+                # a joint not seen has no 2D error, nor has a recording without ground truth
+                seen = (conf > 0) & np.all(np.isfinite(ref), axis=-1)
+                d = np.where(seen, np.linalg.norm(kp.astype(np.float64) - ref, axis=-1), 0.0)
                 err_sum[src] = err_sum.get(src, 0.0) + float(d.sum())
-                err_n[src] = err_n.get(src, 0) + d.size
+                err_n[src] = err_n.get(src, 0) + int(seen.sum())
                 mode = seq.heatmap_mode(src)
                 modes[src] = (mode, seq.heatmap_size(src) if mode != "none" else None)
         reference = "gt source" if "gt" in err_sum else "projected gt3d"
@@ -56,7 +59,7 @@ def inspect_store(path: str | os.PathLike) -> dict:
             "path": str(p), "dataset": store.dataset, "fps": store.fps, "n_views": store.n_views,
             "size_bytes": p.stat().st_size, "subjects": dict(sorted(subjects.items())),
             "actions": sorted(actions), "n_sequences": len(store.sequence_names()), "n_frames": n_frames,
-            "sources": {s: {"mean_error_px": err_sum[s] / max(err_n[s], 1), "heatmap_mode": modes[s][0],
+            "sources": {s: {"mean_error_px": err_sum[s] / err_n[s] if err_n[s] else None, "heatmap_mode": modes[s][0],
                             "heatmap_size": modes[s][1], "reference": reference} for s in sorted(err_sum)},
             "cameras": cameras, "sequences": sequences,
         }
@@ -89,7 +92,7 @@ def inspect_table(info: dict, sequences: bool = False):
     src.add_column("heatmaps")
     for name, s in info["sources"].items():
         hm = s["heatmap_mode"] if s["heatmap_mode"] == "none" else f"{s['heatmap_mode']} {s['heatmap_size']} px"
-        src.add_row(name, f"{s['mean_error_px']:.2f}", hm)
+        src.add_row(name, "–" if s["mean_error_px"] is None else f"{s['mean_error_px']:.2f}", hm)
     ref = next(iter(info["sources"].values()), {}).get("reference", "gt source")
     parts = [head, src, f"[dim]errors against the {ref}, over all views and frames[/]"]
     if sequences:

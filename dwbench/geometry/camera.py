@@ -10,7 +10,7 @@ Conventions (used everywhere in dwbench):
 * distortion acts on normalised coordinates ``(x, y) = (X/Z, Y/Z)`` *before* the intrinsics, so a
   crop/resize affine ``A`` (image px -> heatmap px) composes as ``K' = A @ K`` (:meth:`Camera.with_affine`).
 
-Two distortion models (``dist_model``), each with its coefficients in its own native order:
+Distortion models (``dist_model``), each with its coefficients in its own native order:
 
 ``"h36m"``
     The original Human3.6M model (reproduces the dataset's 2D to ~3e-5 px).
@@ -21,9 +21,20 @@ Two distortion models (``dist_model``), each with its coefficients in its own na
         x_d = x (radial + tan) + a r2;   y_d = y (radial + tan) + b r2
 
 ``"opencv"``
-    OpenCV's Brown-Conrady model, ``dist = [k1, k2, p1, p2, k3]`` (``cv2.projectPoints`` order)::
+    OpenCV's Brown-Conrady model, ``dist = [k1, k2, p1, p2, k3]`` (``cv2.projectPoints`` order), or with the
+    rational terms ``[k1, k2, p1, p2, k3, k4, k5, k6]`` (``CALIB_RATIONAL_MODEL``) and the thin-prism terms
+    ``[..., k6, s1, s2, s3, s4]`` (12 coefficients); 4 coefficients ``[k1, k2, p1, p2]`` are read as k3 = 0.
+    Absent terms are zero::
 
-        x_d = x radial + 2 p1 x y + p2 (r2 + 2 x^2);  y_d = y radial + p1 (r2 + 2 y^2) + 2 p2 x y
+        radial = (1 + k1 r2 + k2 r2^2 + k3 r2^3) / (1 + k4 r2 + k5 r2^2 + k6 r2^3)
+        x_d = x radial + 2 p1 x y + p2 (r2 + 2 x^2) + s1 r2 + s2 r2^2
+        y_d = y radial + p1 (r2 + 2 y^2) + 2 p2 x y + s3 r2 + s4 r2^2
+
+``"fisheye"``
+    OpenCV's fisheye (equidistant, Kannala-Brandt) model of ``cv2.fisheye``, ``dist = [k1, k2, k3, k4]``::
+
+        r = sqrt(x^2 + y^2);  theta = atan(r);  theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)
+        x_d = x theta_d / r;  y_d = y theta_d / r
 
 ``"none"``
     Pinhole.
@@ -41,7 +52,9 @@ import numpy as np
 
 from ..errors import DwbenchError
 
-DIST_MODELS = ("none", "h36m", "opencv")
+DIST_MODELS = ("none", "h36m", "opencv", "fisheye")
+#: how many coefficients each model takes (``"opencv"``'s 4 are padded to 5 on construction)
+DIST_LENGTHS = {"none": (5,), "h36m": (5,), "opencv": (5, 8, 12), "fisheye": (4,)}
 
 
 def _as3x3(affine: np.ndarray) -> np.ndarray:
@@ -68,8 +81,9 @@ class Camera:
             crop affine it is any matrix with last row ``[0, 0, 1]``.
         R: (3, 3) world -> camera rotation.
         t: (3,) world -> camera translation, mm (``X_cam = R X_world + t``).
-        dist: (5,) distortion coefficients in ``dist_model``'s native order (see module doc).
-        dist_model: ``"none"``, ``"h36m"`` or ``"opencv"``.
+        dist: distortion coefficients in ``dist_model``'s native order (see module doc): (5,) for ``"none"`` and
+            ``"h36m"``, (5,), (8,) or (12,) for ``"opencv"``, (4,) for ``"fisheye"``.
+        dist_model: ``"none"``, ``"h36m"``, ``"opencv"`` or ``"fisheye"``.
         image_size: ``(width, height)`` in pixels of the image this camera produces.
         name: identifier (e.g. the Human3.6M camera id ``"54138969"``).
     """
@@ -86,15 +100,19 @@ class Camera:
         K = np.asarray(self.K, dtype=np.float64)
         R = np.asarray(self.R, dtype=np.float64)
         t = np.asarray(self.t, dtype=np.float64).reshape(-1)
-        dist = np.zeros(5) if self.dist is None else np.asarray(self.dist, dtype=np.float64).reshape(-1)
         if K.shape != (3, 3) or R.shape != (3, 3) or t.shape != (3,):
             raise DwbenchError(f"camera {self.name!r}: K and R must be (3, 3) and t (3,), "
                                f"got {K.shape}, {R.shape}, {t.shape}")
-        if dist.shape != (5,):
-            raise DwbenchError(f"camera {self.name!r}: dist must have 5 coefficients, got {dist.shape}")
         if self.dist_model not in DIST_MODELS:
             raise DwbenchError(f"camera {self.name!r}: unknown distortion model {self.dist_model!r} "
                                f"(known: {', '.join(DIST_MODELS)})")
+        lengths = DIST_LENGTHS[self.dist_model]
+        dist = np.zeros(lengths[0]) if self.dist is None else np.asarray(self.dist, dtype=np.float64).reshape(-1)
+        if self.dist_model == "opencv" and dist.shape == (4,):
+            dist = np.append(dist, 0.0)  # OpenCV reads [k1, k2, p1, p2] as k3 = 0
+        if dist.shape[0] not in lengths:
+            raise DwbenchError(f"camera {self.name!r}: dist must have {' or '.join(map(str, lengths))} coefficients "
+                               f"for distortion model {self.dist_model!r}, got {dist.shape[0]}")
         for what, arr in (("K", K), ("R", R), ("t", t), ("dist", dist)):
             if not np.all(np.isfinite(arr)):
                 raise DwbenchError(f"camera {self.name!r}: {what} has NaN or inf values")
@@ -124,6 +142,43 @@ class Camera:
         """Camera from focal lengths and principal point (pixels), ``R`` (3, 3) and ``t`` (3,) mm."""
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         return cls(K=K, R=R, t=t, **kwargs)
+
+    @classmethod
+    def from_opencv(cls, K, dist=None, R=None, rvec=None, t=None, image_size=(1000, 1000), name: str = "",
+                    model: str = "opencv", units: str = "mm") -> "Camera":
+        """Camera from an OpenCV calibration (``cv2.calibrateCamera`` / ``cv2.stereoCalibrate`` /
+        ``cv2.fisheye.calibrate`` outputs).
+
+        Args:
+            K: (3, 3) camera matrix, px.
+            dist: distortion coefficients in OpenCV's order: ``model="opencv"``: 4, 5, 8 or 12 numbers
+                (``[k1, k2, p1, p2[, k3[, k4, k5, k6[, s1, s2, s3, s4]]]]``); ``model="fisheye"``: 4
+                (``[k1, k2, k3, k4]``). None (or all zeros) with ``"opencv"`` is a pinhole; the 14-coefficient
+                tilted model is refused. A skewed ``K`` (``K[0, 1] != 0``) is ``cv2.fisheye``'s ``alpha * fx``.
+            R: (3, 3) world -> camera rotation; or give ``rvec`` (3,) (Rodrigues vector, as ``cv2.solvePnP``
+                returns), not both.
+            t: (3,) world -> camera translation (``X_cam = R X_world + t``) in ``units``.
+            image_size: ``(width, height)`` px.
+            name: camera name.
+            model: ``"opencv"`` (``cv2.projectPoints``) or ``"fisheye"`` (``cv2.fisheye.projectPoints``).
+            units: the unit of ``t`` and of the world frame: ``"mm"``, ``"cm"`` or ``"m"`` (converted to mm).
+        """
+        if model not in ("opencv", "fisheye"):
+            raise DwbenchError(f"camera {name!r}: OpenCV distortion model must be opencv or fisheye, got {model!r}")
+        if (R is None) == (rvec is None):
+            raise DwbenchError(f"camera {name!r}: give the rotation as R (3x3) or rvec (3), exactly one of them")
+        if t is None:
+            raise DwbenchError(f"camera {name!r}: no translation t")
+        if units not in UNITS_MM:
+            raise DwbenchError(f"camera {name!r}: units must be one of {', '.join(UNITS_MM)}, got {units!r}")
+        if rvec is not None:
+            R = rodrigues(rvec)
+        coeffs = np.zeros(4 if model == "fisheye" else 5) if dist is None else \
+            np.asarray(dist, dtype=np.float64).reshape(-1)
+        if model == "opencv" and coeffs.size and not np.any(coeffs):
+            model, coeffs = "none", None  # all-zero Brown-Conrady terms are a pinhole (a zero fisheye is not)
+        t_mm = np.asarray(t, dtype=np.float64).reshape(-1) * UNITS_MM[units]
+        return cls(K=K, R=R, t=t_mm, dist=coeffs, dist_model=model, image_size=tuple(image_size), name=name)
 
     # -- derived ------------------------------------------------------------------------------
     @property
@@ -167,7 +222,24 @@ class Camera:
                 f"dist={self.dist_model}, size={self.image_size})")
 
 
+#: millimetres per unit of a calibration's translations
+UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+
+
 # -- pure functions ---------------------------------------------------------------------------
+
+def rodrigues(rvec) -> np.ndarray:
+    """Rotation matrix (3, 3) of a Rodrigues vector ``rvec`` (3,) (axis times angle in radians, OpenCV's)."""
+    r = np.asarray(rvec, dtype=np.float64).reshape(-1)
+    if r.shape != (3,) or not np.all(np.isfinite(r)):
+        raise DwbenchError(f"rvec must be 3 finite numbers, got {np.asarray(rvec).tolist()}")
+    theta = float(np.linalg.norm(r))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = r / theta
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * (Kx @ Kx)
+
 
 def world_to_camera(X: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """World -> camera frame. ``X`` (..., 3) mm, ``R`` (3, 3), ``t`` (3,) -> (..., 3) mm."""
@@ -193,10 +265,21 @@ def distort(xy: np.ndarray, dist: np.ndarray, model: str) -> np.ndarray:
         xd = x * (radial + tan) + a * r2
         yd = y * (radial + tan) + b * r2
     elif model == "opencv":
-        k1, k2, p1, p2, k3 = dist
-        radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        c = np.zeros(12)
+        c[:len(dist)] = dist
+        k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = c
+        radial = (1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3) / (1 + k4 * r2 + k5 * r2 ** 2 + k6 * r2 ** 3)
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r2 ** 2
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r2 ** 2
+    elif model == "fisheye":
+        k1, k2, k3, k4 = dist
+        r = np.sqrt(r2)
+        theta = np.arctan(r)
+        t2 = theta * theta
+        theta_d = theta * (1 + k1 * t2 + k2 * t2 ** 2 + k3 * t2 ** 3 + k4 * t2 ** 4)
+        # theta_d / r -> 1 at the optical axis
+        scale = np.where(r > 1e-12, theta_d / np.where(r > 1e-12, r, 1.0), 1.0)
+        xd, yd = x * scale, y * scale
     else:
         raise DwbenchError(f"unknown distortion model {model!r}")
     return np.stack([xd, yd], axis=-1)

@@ -64,7 +64,9 @@ class Method:
             raise DwbenchError(f"method {self.name!r} is learned: give --checkpoint (from `dwbench train`)")
 
     def predict(self, seq, source: str, schedule) -> np.ndarray:
-        """Poses (N_out, J, 3), mm, world frame, one per ``schedule.output_frames``.
+        """Poses (N_out, J, 3), mm, world frame, one per ``schedule.output_frames``; NaN for a joint the method
+        cannot estimate (fewer than 2 views saw it: confidence 0 is "not seen"), which the runner counts and
+        leaves out of the metrics.
 
         Args:
             seq: a :class:`dwbench.data.store.Sequence` (reader).

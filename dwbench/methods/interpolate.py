@@ -16,7 +16,7 @@ from ..errors import DwbenchError
 from . import register
 from ..options import Option
 from .base import Method
-from .observations import capture_keypoints
+from .observations import capture_keypoints, views_at_frames
 from .triangulate import triangulate_views
 
 _SMALL_ANGLE = 1e-6  # rad; below it SLERP falls back to normalised lerp (sin(omega) -> 0)
@@ -134,7 +134,10 @@ def keyframe_poses(seq, source: str, schedule, weighted: bool = True) -> tuple[n
     """Triangulate every synchronised group of captures: ``(key_frames (K,) int, key_poses (K, J, 3) mm world)``.
 
     ``weighted``: confidence-weighted DLT (else every captured view counts 1, the paper's "Algebraic").
-    Dropped views count as weight 0; a keyframe whose every capture was dropped is absent.
+    Dropped views count as weight 0; a keyframe whose every capture was dropped is absent. A capture that did not
+    see a joint (confidence 0) is left out of that joint's DLT where 2 views or more saw it, and otherwise bridged:
+    the view's 2D of that joint interpolated linearly in time between its nearest captures that saw it (held
+    after the last; weight 0 before the first).
     """
     kp, cf = seq.keypoints(source)
     uv_cap, cf_cap = capture_keypoints(kp, cf, schedule)
@@ -147,6 +150,12 @@ def keyframe_poses(seq, source: str, schedule, weighted: bool = True) -> tuple[n
     uv[caps["view"], row], conf[caps["view"], row] = uv_cap, cf_cap
     key_frames = np.zeros(groups.size, dtype=np.int64)
     key_frames[row] = caps["frame"]
+    missed = np.zeros(conf.shape, dtype=bool)
+    missed[caps["view"], row] = ~(cf_cap > 0)
+    missed &= ((conf > 0).sum(axis=0) < 2)[None]         # (a joint that 2 views saw is theirs to triangulate)
+    if missed.any():
+        b_uv, b_conf = views_at_frames(schedule, uv_cap, cf_cap, key_frames, "linear", bridge="always")
+        uv, conf = np.where(missed[..., None], b_uv, uv), np.where(missed, b_conf, conf)
     return key_frames, triangulate_views(seq.cameras, uv, conf, weighted)
 
 

@@ -42,53 +42,85 @@ def capture_keypoints(keypoints: np.ndarray, confidence: np.ndarray, schedule, f
     v = caps["view"]
     uv = (1 - a)[:, None, None] * kp[v, f0] + a[:, None, None] * kp[v, f1]
     conf = (1 - a)[:, None] * cf[v, f0] + a[:, None] * cf[v, f1]
+    # A frame that did not see the joint (confidence 0) blends no placeholder in: the frame around the capture
+    # time that saw it stands in for both (a capture on a frame that did not see the joint stays not seen).
+    s0, s1 = cf[v, f0] > 0, cf[v, f1] > 0
+    only0, only1 = s0 & ~s1 & (a < 1)[:, None], s1 & ~s0 & (a > 0)[:, None]
+    if only0.any() or only1.any():
+        uv = np.where(only0[..., None], kp[v, f0], np.where(only1[..., None], kp[v, f1], uv))
+        conf = np.where(only0, cf[v, f0], np.where(only1, cf[v, f1], conf))
     return uv.astype(np.float64), conf.astype(np.float64)
 
 
-def views_at_frames(schedule, uv: np.ndarray, conf: np.ndarray, frames: np.ndarray, fill: str = "hold"
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def views_at_frames(schedule, uv: np.ndarray, conf: np.ndarray, frames: np.ndarray, fill: str = "hold",
+                    bridge: str = "needed") -> tuple[np.ndarray, np.ndarray]:
     """Each view's 2D at the query frames, from its captures.
 
     ``hold``: the view's latest capture whose nominal frame is <= the query frame. ``linear``: interpolated
     between that capture and the view's next one, by capture time (ms), holding after the view's last capture.
     A view with no capture up to the query frame gets weight 0.
 
+    A capture whose confidence of a joint is 0 did not see that joint (a missed detection). For that joint the
+    view's nearest captures that saw it bridge the gap: the same rule over only those captures (weight 0 before
+    the first). ``bridge="needed"`` bridges only where fewer than 2 views see the joint without a bridge (else
+    the bridged views get weight 0: the views that saw it are left to the DLT); ``"always"`` bridges every gap.
+
     Args:
         schedule: the :class:`dwbench.schedule.Schedule`.
         uv: (N_captures, J, 2) px, from :func:`capture_keypoints`.
-        conf: (N_captures, J) confidences.
+        conf: (N_captures, J) confidences (0: not seen).
         frames: (N,) int query frames (typically ``schedule.output_frames``).
         fill: ``hold`` or ``linear``.
+        bridge: ``needed`` or ``always``.
 
     Returns:
-        ``(uv (V, N, J, 2) px, conf (V, N, J))``; conf is 0 where the view has not captured anything yet.
+        ``(uv (V, N, J, 2) px, conf (V, N, J))``; conf is 0 where the view has not seen the joint yet (or a
+        bridge was not needed).
     """
     if fill not in FILLS:
         raise DwbenchError(f"unknown fill {fill!r} (known: {', '.join(FILLS)})")
+    if bridge not in ("needed", "always"):
+        raise DwbenchError(f"unknown bridge {bridge!r} (known: needed, always)")
     frames = np.asarray(frames, dtype=np.int64)
     t_query = frames * 1000.0 / schedule.fps
     caps = schedule.captures
     J = uv.shape[1]
+    joints = np.arange(J)
     out_uv = np.zeros((schedule.n_views, frames.size, J, 2))
     out_cf = np.zeros((schedule.n_views, frames.size, J))
+    bridged = np.zeros((schedule.n_views, frames.size, J), dtype=bool)
     for v in range(schedule.n_views):
         idx = np.flatnonzero(caps["view"] == v)
         idx = idx[np.argsort(caps["frame"][idx], kind="stable")]
-        if idx.size == 0:
+        n = idx.size
+        if n == 0:
             continue
         # prev: index (into idx) of the latest capture with frame <= query, -1 if none.
         prev = np.searchsorted(caps["frame"][idx], frames, side="right") - 1
-        seen = prev >= 0
-        p = idx[np.maximum(prev, 0)]
-        vu, vc = uv[p], conf[p]
+        saw = conf[idx] > 0                                              # (n, J)
+        k = np.arange(n)[:, None]
+        last_saw = np.maximum.accumulate(np.where(saw, k, -1), axis=0)   # latest capture <= k that saw j, or -1
+        pj = np.where(prev[:, None] >= 0, last_saw[np.maximum(prev, 0)], -1)          # (N, J)
+        seen = pj >= 0
+        p = idx[np.maximum(pj, 0)]
+        vu, vc = uv[p, joints], conf[p, joints]
+        bridged[v] = pj != prev[:, None]                                  # the latest capture missed it
         if fill == "linear":
-            has_next = seen & (prev + 1 < idx.size)
-            n = idx[np.minimum(prev + 1, idx.size - 1)]
-            dt = caps["time_ms"][n] - caps["time_ms"][p]
-            a = np.where(has_next & (dt > 0), (t_query - caps["time_ms"][p]) / np.where(dt > 0, dt, 1.0), 0.0)
+            next_saw = np.minimum.accumulate(np.where(saw, k, n)[::-1], axis=0)[::-1]  # first one >= k, or n
+            nj = np.where((prev + 1 < n)[:, None], next_saw[np.minimum(prev + 1, n - 1)], n)
+            has_next = seen & (nj < n)
+            bridged[v] |= has_next & (nj != prev[:, None] + 1)            # so did the next one
+            q = idx[np.minimum(nj, n - 1)]
+            dt = caps["time_ms"][q] - caps["time_ms"][p]
+            a = np.where(has_next & (dt > 0), (t_query[:, None] - caps["time_ms"][p]) / np.where(dt > 0, dt, 1.0),
+                         0.0)
             a = np.clip(a, 0.0, 1.0)
-            vu = (1 - a)[:, None, None] * vu + a[:, None, None] * uv[n]
-            vc = (1 - a)[:, None] * vc + a[:, None] * conf[n]
-        out_uv[v] = np.where(seen[:, None, None], vu, 0.0)
-        out_cf[v] = np.where(seen[:, None], vc, 0.0)
+            vu = (1 - a)[..., None] * vu + a[..., None] * uv[q, joints]
+            vc = (1 - a) * vc + a * conf[q, joints]
+        out_uv[v] = np.where(seen[..., None], vu, 0.0)
+        out_cf[v] = np.where(seen, vc, 0.0)
+    if bridge == "needed" and bridged.any():
+        enough = ((out_cf > 0) & ~bridged).sum(axis=0) >= 2             # (N, J)
+        out_cf = np.where(bridged & enough, 0.0, out_cf)
     return out_uv, out_cf
+

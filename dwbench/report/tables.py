@@ -534,6 +534,8 @@ def build_table(run_dirs, kind: str = "per-action", metric: str = "mpjpe", paper
         raise DwbenchError(f"unknown metric {metric!r} (one of {', '.join(METRICS)})")
     runs = load_runs(run_dirs)
     mkey, mtitle = METRICS[metric]
+    if all(r.get("no_gt3d") for r in runs):  # recordings without ground truth: poses, but no error to tabulate
+        raise DwbenchError(str(runs[0].get("no_gt3d")), runs[0].path if len(runs) == 1 else None)
     if all(r.get(mkey) is None for r in runs) and kind != "efficiency":
         raise DwbenchError(f"no run has {mkey} in its metrics.json")
     cols, rows, prows, delta_keys = _KINDS[kind](runs, metric, mkey, paper)
@@ -573,6 +575,9 @@ def _notes(runs: list[Run], mkey: str, kind: str) -> list[str]:
     stores = sorted({str(r.get("store")) for r in runs if r.get("store")})
     if len(stores) > 1:
         notes.append(f"Note: the runs come from {len(stores)} different stores ({', '.join(stores)}).")
+    blind = [r.name for r in runs if r.get("no_gt3d")]
+    if blind:
+        notes.append(f"Note: {', '.join(blind)} had no ground truth 3D: no error can be computed for them.")
     counts = sorted({len((r.get(mkey) or {}).get("per_action") or {}) for r in runs
                      if isinstance(r.get(mkey), dict)} - {0})
     if counts and counts != [len(actions())] and kind != "3dhp":

@@ -10,6 +10,7 @@ names the file and the problem (``Case.expect``, case-insensitive), no traceback
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import shutil
@@ -216,14 +217,15 @@ def case_missing_store(tmp, ctx):
 
 
 @case
-def case_store_nan_keypoints(tmp, ctx):
+def case_store_inf_keypoints(tmp, ctx):
+    # (a NaN keypoint is a missed detection, read as confidence 0; an infinite one is damage)
     p = _copy_store(ctx, tmp)
     with h5py.File(p, "a") as f:
         for subject in f["sequences"]:
             for name in f["sequences"][subject]:
                 ds = f["sequences"][subject][name]["sources/gt/keypoints"]
                 kp = ds[()]
-                kp[:] = np.nan
+                kp[:] = np.inf
                 ds[...] = kp
     return Case(_run(p, tmp / "out"), ("bad.h5", "keypoints has nan or inf values"), out=tmp / "out")
 
@@ -496,6 +498,55 @@ def case_motion_nan_root(tmp, ctx):
     return Case(_prepare_motion(d, tmp / "out.h5"), ("walking", "nan"), out=tmp / "out.h5")
 
 
+def _custom_inputs(tmp: Path) -> tuple[Path, Path]:
+    """A one-camera OpenCV rig (cv2.FileStorage YAML) and a good COCO file of 3 frames for it."""
+    import cv2
+
+    fs = cv2.FileStorage(str(tmp / "rig.yaml"), cv2.FILE_STORAGE_WRITE)
+    fs.startWriteStruct("cam0", cv2.FileNode_MAP)
+    fs.write("K", np.array([[1000.0, 0, 500], [0, 1000, 500], [0, 0, 1]]))
+    fs.write("dist", np.zeros((1, 5)))
+    fs.write("rvec", np.zeros((3, 1)))
+    fs.write("t", np.array([[0.0], [0.0], [4000.0]]))
+    fs.write("image_size", np.array([[1000.0, 1000.0]]))
+    fs.endWriteStruct()
+    fs.release()
+    kp = [v for j in range(17) for v in (400.0 + 10 * j, 300.0 + 20 * j, 0.9)]
+    coco = {"images": [{"id": t, "file_name": f"{t:04d}.jpg"} for t in range(3)],
+            "annotations": [{"image_id": t, "keypoints": kp, "score": 0.9} for t in range(3)]}
+    (tmp / "cam0.json").write_text(json.dumps(coco))
+    return tmp / "rig.yaml", tmp / "cam0.json"
+
+
+def _prepare_custom(rig: Path, kps: Path, out: Path, *extra: str) -> list[str]:
+    return ["prepare", "custom", "--calibration", str(rig), "--keypoints", str(kps), "--quiet", "--jobs", "1",
+            "--out", str(out), *extra]
+
+
+@case
+def case_custom_calibration_unparsable(tmp, ctx):
+    _, kps = _custom_inputs(tmp)
+    (tmp / "broken.yaml").write_text("%YAML:1.0\ncam0: {K: [1, 0, 0\n")
+    return Case(_prepare_custom(tmp / "broken.yaml", kps, tmp / "out.h5"), ("broken.yaml", "cannot parse"),
+                out=tmp / "out.h5")
+
+
+@case
+def case_custom_coco_wrong_keypoint_count(tmp, ctx):
+    rig, _ = _custom_inputs(tmp)
+    (tmp / "short.json").write_text('{"images": [{"id": 0}], "annotations": [{"image_id": 0, "keypoints": [1, 2, 1]}]}')
+    return Case(_prepare_custom(rig, tmp / "short.json", tmp / "out.h5"), ("short.json", "51 numbers"),
+                out=tmp / "out.h5")
+
+
+@case
+def case_custom_gt3d_wrong_shape(tmp, ctx):
+    rig, kps = _custom_inputs(tmp)
+    np.save(tmp / "gt.npy", np.zeros((3, 16, 3)))
+    return Case(_prepare_custom(rig, kps, tmp / "out.h5", "--gt3d", str(tmp / "gt.npy")), ("gt.npy", "(T, 17, 3)"),
+                out=tmp / "out.h5")
+
+
 # -- prepare options and output paths -----------------------------------------------------------------------
 
 @case
@@ -638,7 +689,7 @@ def case_report_out_missing_folder(tmp, ctx):
     return Case(["report", str(ctx.run_dir), "--out", str(out)], ("nowhere",), out=out)
 
 
-# -- issue 16, as an attacker of each boundary would ------------------------------------------------------------
+# -- each boundary, as an attacker would ------------------------------------------------------------------------
 
 def _tampered(ctx: Context, tmp: Path, edit: Callable[[h5py.File], None]) -> Path:
     p = _copy_store(ctx, tmp)

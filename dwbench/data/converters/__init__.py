@@ -10,4 +10,8 @@ One module per release format, each exposing a ``load_*`` function that returns 
 * :mod:`.mpi_inf_3dhp` -- MPI-INF-3DHP ``annot.mat`` + ``camera.calibration`` and the test set ``annot_data.mat``.
 
 :mod:`.calibration` reads the Skeletool ``camera.calibration`` format and :mod:`.rig` places motion in a camera rig.
+
+A researcher's own recording (``dwbench prepare custom``, ``data_specs/custom.md``): :mod:`.opencv_rig` reads an
+OpenCV calibration (cv2.FileStorage YAML or JSON), :mod:`.detections` COCO / mmpose / npy 2D detections, and
+:mod:`.custom` maps them onto frames and builds the store (3D ground truth optional).
 """

@@ -124,8 +124,14 @@ def group_inputs(seq, source: str, groups: list[Group], fusion: str = "paper", l
     return GroupInputs(h=h, fused=torch.stack(fused), affines=affines)
 
 
+def seen_joints(h: torch.Tensor) -> torch.Tensor:
+    """(*, J) bool: whether each captured heatmap (*, J, H, W) has any mass. A joint its view did not see
+    (confidence 0) reads as an empty map (:meth:`dwbench.data.store.Sequence.heatmaps_at`)."""
+    return h.flatten(-2).amax(-1) > 0
+
+
 def decode_targets(refined: torch.Tensor, groups: list[Group], affines: np.ndarray, cameras: list[Camera],
-                   weighted: bool = False) -> np.ndarray:
+                   weighted: bool = False, seen: torch.Tensor | None = None) -> np.ndarray:
     """Triangulate the output frames of a batch of groups.
 
     Args:
@@ -133,15 +139,20 @@ def decode_targets(refined: torch.Tensor, groups: list[Group], affines: np.ndarr
         groups: the B groups; ``affines`` (B, M, 2, 3) their crops (time-rank order).
         cameras: the sequence's M original-image cameras (view order).
         weighted: weight each view by its heatmap peak (else the official unweighted DLT).
+        seen: optional (B, M, J) bool, whether rank r's captured heatmap of joint j has any mass
+            (:func:`seen_joints`); a rank whose capture did not see the joint is left out of that joint's DLT at
+            every frame slot (its fused or warped map holds only what the other views saw). An empty map
+            decodes to a placeholder with peak 0, which the DLT leaves out as well.
 
     Returns:
-        (N, J, 3) float32 world mm, one pose per (group, target) in order.
+        (N, J, 3) float32 world mm, one pose per (group, target) in order; NaN for a joint that fewer than 2
+        views saw.
     """
     from ...geometry.triangulation import triangulate_cameras
     from ...data.heatmaps import soft_argmax_windowed
     from .decode import heatmap_to_image
 
-    uv_rows, w_rows = [], []
+    uv_rows, w_rows, s_rows = [], [], []
     for b, g in enumerate(groups):
         hm = refined[b, :, g.targets]                                   # (M ranks, R, J, H, W)
         coords, peak = soft_argmax_windowed(hm)                          # (M, R, J, 2), (M, R, J)
@@ -150,8 +161,12 @@ def decode_targets(refined: torch.Tensor, groups: list[Group], affines: np.ndarr
         inv = np.argsort(g.views)                                       # rank of each view
         uv_rows.append(uv[inv].detach().cpu().numpy())
         w_rows.append(peak[inv].detach().cpu().numpy())
+        if seen is not None:
+            s_rows.append(np.broadcast_to(seen[b].cpu().numpy()[inv][:, None], peak.shape))
     uv = np.concatenate(uv_rows, axis=1)                                # (M views, N, J, 2)
     w = np.concatenate(w_rows, axis=1) if weighted else (np.concatenate(w_rows, axis=1) > 0.01)
+    if seen is not None:
+        w = w * np.concatenate(s_rows, axis=1)
     X = triangulate_cameras(cameras, uv.astype(np.float64), w.astype(np.float64))
     return X.astype(np.float32)
 

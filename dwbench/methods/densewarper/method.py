@@ -44,7 +44,7 @@ from ...options import Option, check_options
 from ..base import Method
 from .decode import LOSSES, loss_fn
 from .groups import (GROUPINGS, Group, decode_targets, group_inputs, output_frames_of, schedule_groups,
-                     target_keypoints)
+                     seen_joints, target_keypoints)
 from . import kernel
 from .model import ABLATIONS, FUSIONS, DenseWarperModel, count_params, flops_per_group
 
@@ -186,6 +186,12 @@ class DenseWarper(Method):
             if self.options["ablation"] == "full":
                 self._model, self._config = load_densewarper(self.options["checkpoint"], schedule)
                 self._model.ablation = "full"
+                # offsets and dilations are in heatmap px: a Warper on heatmaps of another size runs but is wrong
+                got = (self._model.n_joints, self._model.heatmap_size)
+                if got != (n_joints, heatmap_size):
+                    raise DwbenchError(f"checkpoint's Warpers are for {got[0]} joints on {got[1]} px heatmaps, the "
+                                       f"store has {n_joints} joints on {heatmap_size} px: prepare the store with "
+                                       f"--heatmap-size {got[1]}", self.options["checkpoint"])
             else:
                 fusion = self.options["fusion"]
                 self._model = DenseWarperModel(n_views=schedule.n_views, n_joints=n_joints,
@@ -236,7 +242,8 @@ class DenseWarper(Method):
                 chunk = groups[i:i + bs]
                 inp = group_inputs(seq, source, chunk, _fusion_of(model), model.lam)
                 refined = model(inp.h.to(self.device), inp.fused.to(self.device), slots=_slots(chunk))
-                out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, self.options["weighted"]))
+                out.append(decode_targets(refined, chunk, inp.affines, seq.cameras, self.options["weighted"],
+                                          seen_joints(inp.h)))
         self._n_groups += len(groups)
         return np.concatenate(out)
 
@@ -262,7 +269,7 @@ class DenseWarper(Method):
                 diag = torch.diagonal(inp.fused, dim1=1, dim2=2).permute(0, 4, 1, 2, 3)
                 maps = (inp.fused.sum(2) - diag) / (M - 1)
             out.append(decode_targets(maps.unsqueeze(2).to(self.device), groups, inp.affines, seq.cameras,
-                                      self.options["weighted"]))
+                                      self.options["weighted"], seen_joints(inp.h)))
         self._n_groups += len(frames)
         return np.concatenate(out) if out else np.zeros((0, len(seq.gt3d[0]), 3), np.float32)
 
@@ -278,7 +285,8 @@ class DenseWarper(Method):
                 t0 = time.perf_counter()
                 inp = group_inputs(seq, source, [g], _fusion_of(model), model.lam)
                 refined = model(inp.h.to(self.device), inp.fused.to(self.device), slots=g.targets)
-                out.append(decode_targets(refined, [g], inp.affines, seq.cameras, self.options["weighted"]))
+                out.append(decode_targets(refined, [g], inp.affines, seq.cameras, self.options["weighted"],
+                                          seen_joints(inp.h)))
                 self._latency_ms.append((time.perf_counter() - t0) * 1000.0)
         self._n_groups += len(groups)
         return np.concatenate(out)

@@ -83,6 +83,7 @@ class BiasedSequence:
         frames = np.asarray(frames, dtype=np.int64).reshape(-1)
         params = self._seq._read_small(source, "heatmap_params")[views, frames].copy()     # (N, J, 2, 4)
         params[..., :2] += self._shift[views][:, :, None, :]
+        params[~(self._seq._read_small(source, "confidence")[views, frames] > 0), :, 3] = 0.0   # as the store: empty
         return to_float16(render_heatmaps(params, self._seq.heatmap_size(source),
                                           self._seq.heatmap_truncate(source))).astype(np.float32)
 
