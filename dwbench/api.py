@@ -62,6 +62,7 @@ def predict(method: str, *, cameras: Sequence, keypoints: np.ndarray, confidence
     from .data.sequence import SequenceData, Source2D
     from .data.store import open_store
     from .methods import get_method
+    from .methods.observations import Observations
 
     cams = list(cameras)
     if not cams or not all(isinstance(c, Camera) for c in cams):
@@ -92,5 +93,5 @@ def predict(method: str, *, cameras: Sequence, keypoints: np.ndarray, confidence
         with open_store(path) as store:
             s = store.sequence(store.sequence_names()[0])
             schedule = spec.schedule(T, V, float(fps))
-            poses = np.asarray(m.predict(s, "given", schedule), dtype=np.float32)
+            poses = np.asarray(m.predict(Observations(s, "given"), "given", schedule), dtype=np.float32)
     return Prediction(frames=np.asarray(schedule.output_frames), poses=poses, schedule=schedule)

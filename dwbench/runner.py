@@ -21,6 +21,7 @@ from .data.store import open_store
 from .device import device_for
 from .errors import DwbenchError
 from .methods import Method, get_method
+from .methods.observations import Observations
 from .outputs import output_lock
 from .provenance import provenance
 from .run_spec import INPUTS, RunSpec, schedule_kind  # noqa: F401  (schedule_kind: part of this module's API)
@@ -141,7 +142,9 @@ def _predict_scored(m: Method, seq, spec: RunSpec, sched: Schedule, gt: np.ndarr
     """The method's poses (N_out, J, 3) float32 for one sequence, checked: right shape, finite where scored.
     A method that predicts subsets computes only the scored frames (the others are NaN)."""
     name = seq.name
-    if getattr(m, "predicts_subset", False) and not scored.all():
+    # what the cameras saw through the run's source, and nothing else: no ground truth, no other source
+    seq = Observations(seq, spec.source)
+    if m.predicts_subset and not scored.all():
         sub = np.asarray(m.predict(seq, spec.source, sched, frames=sched.output_frames[scored]))
         if sub.shape != gt[scored].shape:
             raise DwbenchError(f"method {m.name!r} returned poses of shape {sub.shape} for {name}; "

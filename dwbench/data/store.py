@@ -312,6 +312,11 @@ class Sequence:
                                        finite=self.has_gt3d)
         return self._gt3d
 
+    @property
+    def n_joints(self) -> int:
+        """J, the store's skeleton joints."""
+        return len(self._store.joint_names)
+
     # -- 2D sources -----------------------------------------------------------------------------
     @property
     def sources(self) -> list[str]:

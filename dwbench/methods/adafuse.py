@@ -244,7 +244,7 @@ class AdaFuse(Method):
         frames = schedule.output_frames if frames is None else np.asarray(frames, dtype=np.int64)
         if schedule.kind != "sync":
             return self.poses_at(seq, source, schedule, frames)
-        interp, mcc, J = self.options["interp"], None, seq.gt3d.shape[1]
+        interp, mcc, J = self.options["interp"], None, seq.n_joints
         if interp == "mcc":
             if self.options["mcc_checkpoint"] is None:
                 raise DwbenchError(f"{METHOD} with interp=mcc needs mcc_checkpoint (from `dwbench train --method "

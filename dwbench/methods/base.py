@@ -69,7 +69,8 @@ class Method:
         leaves out of the metrics.
 
         Args:
-            seq: a :class:`dwbench.data.store.Sequence` (reader).
+            seq: the :class:`dwbench.methods.observations.Observations` of one sequence: cameras and the
+                run's 2D source, no 3D ground truth.
             source: the 2D source name in the store (``"gt"``, ``"cpn"``, ...).
             schedule: the :class:`dwbench.schedule.Schedule` of this sequence.
         """

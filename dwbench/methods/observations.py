@@ -124,3 +124,94 @@ def views_at_frames(schedule, uv: np.ndarray, conf: np.ndarray, frames: np.ndarr
         out_cf = np.where(bridged & enough, 0.0, out_cf)
     return out_uv, out_cf
 
+
+class Observations:
+    """What a method may read of one sequence at inference: what the cameras saw through the run's 2D source.
+
+    A view of a store's :class:`dwbench.data.store.Sequence` (or anything with its reading methods) that has no
+    3D ground truth and no other 2D source: a method handed one cannot score itself against the truth or read
+    a cleaner detector, by construction rather than by care. Training tasks read the ground truth they learn
+    from through their own data path; inference never does.
+
+    Attributes:
+        name, subject, action: the sequence's identity (``"S9/Walking_1"``); action labels are free text.
+        n_frames, n_views: T and V; fps: frames per second (Hz); n_joints: J (the store's skeleton).
+        source: the one 2D source readable here.
+    """
+
+    __slots__ = ("_seq", "source", "name", "subject", "action", "n_frames", "n_views", "fps", "n_joints")
+
+    def __init__(self, seq, source: str):
+        if source not in seq.sources:
+            raise DwbenchError(f"{seq.name}: no 2D source {source!r} (has: {', '.join(seq.sources)})")
+        self._seq = seq
+        self.source = source
+        self.name, self.subject, self.action = seq.name, seq.subject, seq.action
+        self.n_frames, self.n_views, self.fps = int(seq.n_frames), int(seq.n_views), float(seq.fps)
+        self.n_joints = int(seq.n_joints)
+
+    def _check(self, source: str) -> None:
+        if source != self.source:
+            raise ObservationError(f"{self.name}: a method asked for 2D source {source!r}; the run reads "
+                                   f"{self.source!r} only")
+
+    @property
+    def cameras(self) -> list:
+        """The V original-image cameras (world -> camera, mm, px)."""
+        return self._seq.cameras
+
+    @property
+    def sources(self) -> list[str]:
+        """The readable 2D sources: the run's one."""
+        return [self.source]
+
+    def keypoints(self, source: str) -> tuple[np.ndarray, np.ndarray]:
+        """2D joints (V, T, J, 2) px in the original images and confidence (V, T, J); confidence 0 = not seen."""
+        self._check(source)
+        return self._seq.keypoints(source)
+
+    def source_attrs(self, source: str) -> dict:
+        self._check(source)
+        return self._seq.source_attrs(source)
+
+    def heatmap_mode(self, source: str) -> str:
+        self._check(source)
+        return self._seq.heatmap_mode(source)
+
+    def has_heatmaps(self, source: str) -> bool:
+        self._check(source)
+        return self._seq.has_heatmaps(source)
+
+    def heatmap_size(self, source: str) -> int:
+        self._check(source)
+        return self._seq.heatmap_size(source)
+
+    def heatmap_truncate(self, source: str) -> float | None:
+        self._check(source)
+        return self._seq.heatmap_truncate(source)
+
+    def heatmap_affine(self, source: str) -> np.ndarray:
+        """(V, T, 2, 3) float32 image px -> heatmap px affine of each crop."""
+        self._check(source)
+        return self._seq.heatmap_affine(source)
+
+    def heatmap_cameras(self, source: str, view: int, frame: int):
+        self._check(source)
+        return self._seq.heatmap_cameras(source, view, frame)
+
+    def heatmaps(self, source: str, views=None, frames=None) -> np.ndarray:
+        """(len(views), len(frames), J, H, W) float32; see the store's ``Sequence.heatmaps``."""
+        self._check(source)
+        return self._seq.heatmaps(source, views, frames)
+
+    def heatmaps_at(self, source: str, views, frames) -> np.ndarray:
+        """Heatmaps of paired (view, frame) indices (N,) -> (N, J, H, W) float32."""
+        self._check(source)
+        return self._seq.heatmaps_at(source, views, frames)
+
+    def __repr__(self) -> str:
+        return f"Observations({self.name!r}, source={self.source!r}, V={self.n_views}, T={self.n_frames})"
+
+
+class ObservationError(RuntimeError):
+    """A method read what inference may not (another source): a bug of the method, so it keeps its traceback."""

@@ -220,7 +220,7 @@ class DenseWarper(Method):
         if missing:
             raise DwbenchError(f"{seq.name}: densewarper outputs the capture frames of complete groups only; "
                                f"frame {missing[0]} is not one ({len(missing)} such frames; use --score-at capture)")
-        model = self.model_for(schedule, len(seq.gt3d[0]), seq.heatmap_size(source))
+        model = self.model_for(schedule, seq.n_joints, seq.heatmap_size(source))
         poses = {}
         for kind, pool in (("block", fallback), ("main", groups)):
             keep = sorted({i for k, i in (owner[int(f)] for f in wanted) if k == kind})
@@ -271,7 +271,7 @@ class DenseWarper(Method):
             out.append(decode_targets(maps.unsqueeze(2).to(self.device), groups, inp.affines, seq.cameras,
                                       self.options["weighted"], seen_joints(inp.h)))
         self._n_groups += len(frames)
-        return np.concatenate(out) if out else np.zeros((0, len(seq.gt3d[0]), 3), np.float32)
+        return np.concatenate(out) if out else np.zeros((0, seq.n_joints, 3), np.float32)
 
     def _stream(self, seq, source, groups: list[Group], model) -> np.ndarray:
         """The sliding window capture by capture: one group, one forward, one pose per new capture.
