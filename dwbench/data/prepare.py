@@ -78,6 +78,13 @@ def parse_source(source: str) -> tuple[str, str, dict]:
     return source, "given", {}
 
 
+def _render_model_file() -> Path:
+    """The network file of the ``render:`` sources (refused in one line naming the extra when not installed)."""
+    from .blazepose import model_path
+
+    return model_path()
+
+
 def _share(source: str, value: str) -> float:
     """The number after ``share=`` (its range is the profile's to check: :func:`.synthetic.systematic_share`)."""
     try:
@@ -204,7 +211,9 @@ def _store_plan(dataset: str, sources: list[str], heatmaps: str, heatmap_size: i
     from .heatmap_import import files_of
 
     heatmap_files = [f for _, kind, opts in parsed if kind == "heatmaps" for f in files_of(opts["path"])]
-    prov = provenance(full_config, seed, [*inputs, *heatmap_files])
+    # so is the network file a render source runs: another model file is another detector
+    model_files = [] if not any(kind == "render" for _, kind, _ in parsed) else [_render_model_file()]
+    prov = provenance(full_config, seed, [*inputs, *heatmap_files, *model_files])
     key = config_hash({"schema_version": SCHEMA_VERSION, "config": full_config, "inputs": prov["inputs"],
                        "version": prov["version"]})
     render = {"heatmaps": heatmaps, "size": int(heatmap_size), "crop_size": int(crop_size), "sigma": sigma,
