@@ -281,8 +281,9 @@ def _prepare_options(f):
                      "systematic share of sb-systematic's error), render:blazepose[,seed=N] (a real network on "
                      "rendered people; the 'render' extra), heatmaps:PATH (your own heatmaps: an .h5 with a group per "
                      "sequence, a folder of per-sequence .h5/.npz files or one .npz; channels joined to h36m17 by "
-                     "name; data_specs/heatmaps.md; e.g. --source heatmaps:my_hrnet.h5), or one the data "
-                     "provides.")(f)
+                     "name; data_specs/heatmaps.md; e.g. --source heatmaps:my_hrnet.h5), keypoints:PATH (your own "
+                     "2D keypoints, px, same layouts and joint names; heatmaps rendered from them; e.g. --source "
+                     "keypoints:my_rtmpose.h5), or one the data provides.")(f)
     f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
     f = click.option("--overwrite", is_flag=True, help="Replace a file at --out that is not a dwbench store (an "
                      "existing store is replaced anyway; an input never is).")(f)

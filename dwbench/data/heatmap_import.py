@@ -4,7 +4,9 @@ The import format is ``data_specs/heatmaps.md``: one HDF5 file with a group per 
 ``.h5``/``.npz`` file per sequence, or one ``.npz`` with keys ``<sequence>/heatmaps``... Per sequence:
 ``heatmaps`` (V, T, J, H, W), ``affine`` (V, T, 2, 3) image px -> heatmap px, the channel names ``joints``
 (joined to h36m17 by name, :mod:`dwbench.data.joints`) and optionally ``frames`` (T,) the sequence frames the
-rows stand for. HDF5 is read with h5py and npz without pickle; object data is refused.
+rows stand for. HDF5 is read with h5py and npz without pickle; object data is refused. Locating a sequence's
+arrays and checking its views, frames and channel names (:func:`open_sequence`) is shared with the keypoint
+import (``--source keypoints:PATH``, :mod:`dwbench.data.keypoint_import`).
 
 A sequence is never held whole: :class:`ImportedHeatmaps` reads, maps and pads blocks of
 :data:`BLOCK_FRAMES` frames of one view, once to decode the keypoints and again while the store writer
@@ -43,23 +45,25 @@ def _text_list(value, what: str, where: str, path) -> list[str]:
 # -- readers: rows of one view of the heatmaps array, and the small arrays whole --------------------------------
 
 class _H5Reader:
-    """A sequence's arrays in an HDF5 group (``heatmaps``, ``affine``, ``frames``; attribute ``joints``)."""
+    """A sequence's arrays in an HDF5 group (the ``main`` array, e.g. ``heatmaps``, the ``required`` ones such as
+    ``affine``, optional ones such as ``frames``; attribute ``joints``)."""
 
-    def __init__(self, path: Path, group: str | None, where: str):
+    def __init__(self, path: Path, group: str | None, where: str, main: str = "heatmaps",
+                 required: tuple[str, ...] = ("affine",)):
         import h5py
 
-        self.path, self.group, self.where = path, group, where
+        self.path, self.group, self.where, self.main, self.required = path, group, where, main, required
         try:
             self.f = h5py.File(path, "r")
         except OSError as e:
             raise DwbenchError(f"cannot read the HDF5 file (truncated or not HDF5?): {e}", path) from None
         node = self.f if group is None else self.f.get(group)
         if not isinstance(node, h5py.Group):
-            have = ", ".join(_h5_sequences(self.f)[:6]) or "none"
+            have = ", ".join(_h5_sequences(self.f, main)[:6]) or "none"
             raise DwbenchError(f"no group {group!r} for sequence {where} (sequence groups found: {have}; names as "
                                f"`dwbench inspect STORE --sequences` prints them)", path)
         self.g = node
-        self.hm = self._dataset("heatmaps", required=True)
+        self.hm = self._dataset(main, required=True)
 
     def _dataset(self, key: str, required: bool = False):
         import h5py
@@ -79,7 +83,7 @@ class _H5Reader:
         return tuple(self.hm.shape)
 
     def small(self, key: str):
-        ds = self._dataset(key, required=key == "affine")
+        ds = self._dataset(key, required=key in self.required)
         return None if ds is None else ds[()]
 
     def joints(self):
@@ -92,41 +96,41 @@ class _H5Reader:
         return self.hm[v, r0:r1]
 
 
-def _h5_sequences(f) -> list[str]:
+def _h5_sequences(f, main: str = "heatmaps") -> list[str]:
     import h5py
 
     out = []
-    f.visit(lambda name: out.append(name.rsplit("/", 1)[0]) if name.endswith("/heatmaps")
+    f.visit(lambda name: out.append(name.rsplit("/", 1)[0]) if name.endswith(f"/{main}")
             and isinstance(f[name], h5py.Dataset) else None)
     return sorted(out)
 
 
 class _NpzReader:
     """A sequence's arrays in an npz (keys ``<prefix>heatmaps``...): the small ones through ``np.load`` without
-    pickle, the heatmaps streamed row by row out of their zip member (an npz member cannot be memory-mapped)."""
+    pickle, the ``main`` array (the heatmaps) streamed row by row out of its zip member (an npz member cannot be
+    memory-mapped) or read whole through ``small``."""
 
-    def __init__(self, path: Path, prefix: str, where: str):
-        self.path, self.prefix, self.where = path, prefix, where
+    def __init__(self, path: Path, prefix: str, where: str, main: str = "heatmaps",
+                 required: tuple[str, ...] = ("affine",)):
+        self.path, self.prefix, self.where, self.main, self.required = path, prefix, where, main, required
         try:
             self.z = np.load(path, allow_pickle=False)
             self.zip = zipfile.ZipFile(path)
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
             raise DwbenchError(f"cannot read the npz file (truncated, or not an npz?): {e}", path) from None
-        if f"{prefix}heatmaps" not in self.z.files:
-            raise DwbenchError(f"no '{prefix}heatmaps' array for sequence {where}", path)
-        self.member = self.zip.open(f"{prefix}heatmaps.npy")
+        if f"{prefix}{main}" not in self.z.files:
+            raise DwbenchError(f"no '{prefix}{main}' array for sequence {where}", path)
+        self.member = self.zip.open(f"{prefix}{main}.npy")
         try:
             version = np.lib.format.read_magic(self.member)
             read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
             self._shape, fortran, self.dtype = read(self.member)
         except ValueError as e:
-            raise DwbenchError(f"{where}: cannot read the 'heatmaps' array header: {e}", path) from None
+            raise DwbenchError(f"{where}: cannot read the '{main}' array header: {e}", path) from None
         if self.dtype.hasobject or self.dtype.kind not in "iuf":
-            raise DwbenchError(f"{where}: 'heatmaps' holds {self.dtype} data, not numbers (pickled object arrays "
+            raise DwbenchError(f"{where}: '{main}' holds {self.dtype} data, not numbers (pickled object arrays "
                                f"are refused)", path)
-        if fortran:
-            raise DwbenchError(f"{where}: 'heatmaps' is stored in Fortran order; save it C-contiguous "
-                               f"(np.ascontiguousarray)", path)
+        self.fortran = fortran                  # only streaming needs C order: np.load reads either
         self.offset = self.member.tell()
 
     @property
@@ -136,7 +140,7 @@ class _NpzReader:
     def small(self, key: str):
         k = f"{self.prefix}{key}"
         if k not in self.z.files:
-            if key == "affine":
+            if key in self.required:
                 raise DwbenchError(f"no '{k}' array for sequence {self.where}", self.path)
             return None
         try:
@@ -156,6 +160,9 @@ class _NpzReader:
         return None
 
     def rows(self, v: int, r0: int, r1: int) -> np.ndarray:
+        if self.fortran:
+            raise DwbenchError(f"{self.where}: '{self.main}' is stored in Fortran order; save it C-contiguous "
+                               f"(np.ascontiguousarray)", self.path)
         V, T = self._shape[:2]
         row = int(np.prod(self._shape[2:], dtype=np.int64))
         # a seek forward in a deflated member decompresses up to it; the blocks come in file order, so each
@@ -164,12 +171,13 @@ class _NpzReader:
         n = (r1 - r0) * row
         data = self.member.read(n * self.dtype.itemsize)
         if len(data) != n * self.dtype.itemsize:
-            raise DwbenchError(f"{self.where}: the 'heatmaps' array is truncated", self.path)
+            raise DwbenchError(f"{self.where}: the '{self.main}' array is truncated", self.path)
         return np.frombuffer(data, dtype=self.dtype).reshape((r1 - r0,) + tuple(self._shape[2:]))
 
 
-def _reader(path: Path, seq_name: str):
-    """The reader of sequence ``seq_name`` (``"S9/Walking_1"``) in the import at ``path``."""
+def _reader(path: Path, seq_name: str, main: str = "heatmaps", required: tuple[str, ...] = ("affine",)):
+    """The reader of sequence ``seq_name`` (``"S9/Walking_1"``) in the import at ``path`` whose arrays are
+    ``main`` (``heatmaps`` or ``keypoints``) and ``required``."""
     if path.is_dir():
         subject, _, rest = seq_name.partition("/")
         tried = []
@@ -178,16 +186,17 @@ def _reader(path: Path, seq_name: str):
                 f = path / stem.with_name(stem.name + suffix)
                 tried.append(str(f.relative_to(path)))
                 if f.is_file():
-                    return _NpzReader(f, "", seq_name) if suffix == ".npz" else _H5Reader(f, None, seq_name)
+                    return (_NpzReader(f, "", seq_name, main, required) if suffix == ".npz"
+                            else _H5Reader(f, None, seq_name, main, required))
         raise DwbenchError(f"no file for sequence {seq_name} (looked for {', '.join(tried[:3])}, ...)", path)
     if not path.is_file():
-        raise DwbenchError("no such heatmap file or folder", path)
+        raise DwbenchError(f"no such {main} file or folder", path)
     if path.suffix.lower() == ".npz":
-        return _NpzReader(path, f"{seq_name}/", seq_name)
+        return _NpzReader(path, f"{seq_name}/", seq_name, main, required)
     if path.suffix.lower() in (".h5", ".hdf5"):
-        return _H5Reader(path, seq_name, seq_name)
-    raise DwbenchError("a heatmap import is an .h5/.hdf5 file, an .npz file or a folder of them "
-                       "(data_specs/heatmaps.md)", path)
+        return _H5Reader(path, seq_name, seq_name, main, required)
+    raise DwbenchError(f"a {main} import is an .h5/.hdf5 file, an .npz file or a folder of them "
+                       f"(data_specs/heatmaps.md)", path)
 
 
 def files_of(path: str | Path) -> list[Path]:
@@ -199,6 +208,73 @@ def files_of(path: str | Path) -> list[Path]:
 
 
 # -- one sequence's import ------------------------------------------------------------------------------------
+
+def open_sequence(path: str | Path, seq_name: str, n_views: int, n_frames: int, *, main: str, layout: str,
+                  required: tuple[str, ...] = ()):
+    """Locate and check sequence ``seq_name`` of an import (heatmaps or keypoints): the part both share.
+
+    Args:
+        path: the import (one .h5/.hdf5 with a group per sequence, a folder of per-sequence files, one .npz).
+        seq_name: the sequence (``"S9/Walking_1"``).
+        n_views, n_frames: V and T of the sequence as the converter yields it.
+        main: the per-sequence array (``"heatmaps"`` (V, T, J, H, W) or ``"keypoints"`` (V, T, J, 2)); its
+            first three axes are views, file rows and channels.
+        layout: its axes as the refusal prints them (``"(V, T, J, H, W)"``); their count is checked.
+        required: other arrays the sequence must have (``("affine",)``).
+
+    Returns:
+        (reader, names, rows): the reader (``.shape`` of ``main``, ``.small(key)`` reads a whole array or None,
+        ``.rows(v, r0, r1)`` rows of ``main``, ``.path``), the J channel names (checked to give every h36m17
+        joint, :func:`dwbench.data.joints.channel_plan`) and rows (T,) int64: the file row of each sequence frame.
+        Every refusal is one line naming the sequence.
+    """
+    r = _reader(Path(path), seq_name, main, required)
+    where = seq_name
+    if len(r.shape) != layout.count(",") + 1:
+        raise DwbenchError(f"{where}: {main} must be {layout}, got {r.shape}", r.path)
+    V, T_file, J = r.shape[:3]
+    if V != n_views:
+        raise DwbenchError(f"{where}: {main} have {V} views, the sequence has {n_views}", r.path)
+    raw = r.joints()
+    if raw is None:
+        if J != 17:
+            raise DwbenchError(f"{where}: {J} channels and no 'joints' attribute naming them "
+                               f"(data_specs/heatmaps.md)", r.path)
+        names = list(skeleton("h36m17").names)
+    else:
+        names = _text_list(raw, "'joints'", where, r.path)
+    if len(names) != J:
+        raise DwbenchError(f"{where}: 'joints' names {len(names)} channels, the {main} have {J}", r.path)
+    try:                                                           # refuses a set that lacks a joint, naming it
+        channel_plan(names, f"{where}: ")
+    except DwbenchError as e:
+        raise DwbenchError(e.message, r.path) from None
+    frames = r.small("frames")
+    if frames is None:
+        if T_file != n_frames:
+            raise DwbenchError(f"{where}: {main} have {T_file} frames, the sequence has {n_frames} (`dwbench "
+                               f"inspect STORE --sequences`); give 'frames' (the sequence frame of each row) "
+                               f"for a file that covers more", r.path)
+        rows = np.arange(n_frames)
+    else:
+        rows = _frame_rows(np.asarray(frames), T_file, n_frames, where, r.path, main)
+    return r, names, rows
+
+
+def _frame_rows(frames: np.ndarray, T_file: int, n_frames: int, where: str, path, main: str) -> np.ndarray:
+    """Row of the file for each sequence frame 0..T-1, from ``frames`` (T_file,) (sequence frame of each row)."""
+    if frames.shape != (T_file,) or frames.dtype.kind not in "iu":
+        raise DwbenchError(f"{where}: 'frames' must be {T_file} integers (one per row of {main}), got "
+                           f"{frames.dtype} {frames.shape}", path)
+    if len(np.unique(frames)) != T_file:
+        raise DwbenchError(f"{where}: 'frames' lists a frame twice", path)
+    row_of = {int(f): i for i, f in enumerate(frames)}
+    missing = [t for t in range(n_frames) if t not in row_of]
+    if missing:
+        raise DwbenchError(f"{where}: 'frames' lacks {len(missing)} of the sequence's {n_frames} frames (first: "
+                           f"{missing[0]}); every frame needs {main}", path)
+    return np.array([row_of[t] for t in range(n_frames)], dtype=np.int64)
+
 
 class ImportedHeatmaps:
     """The h36m17 heatmaps of one sequence in an import, read lazily.
@@ -215,39 +291,12 @@ class ImportedHeatmaps:
 
     def __init__(self, path: str | Path, seq_name: str, n_views: int, n_frames: int):
         self.path, self.name = Path(path), seq_name
-        r = self.reader = _reader(self.path, seq_name)
-        where = seq_name
-        if len(r.shape) != 5:
-            raise DwbenchError(f"{where}: heatmaps must be (V, T, J, H, W), got {r.shape}", r.path)
+        r, self.names, self.rows = open_sequence(path, seq_name, n_views, n_frames, main="heatmaps",
+                                                 layout="(V, T, J, H, W)", required=("affine",))
+        self.reader, where = r, seq_name
         V, T_file, J, H, W = r.shape
-        if V != n_views:
-            raise DwbenchError(f"{where}: heatmaps have {V} views, the sequence has {n_views}", r.path)
         if min(H, W) < 2:
             raise DwbenchError(f"{where}: heatmaps of {H} x {W} px are too small", r.path)
-        raw = r.joints()
-        if raw is None:
-            if J != 17:
-                raise DwbenchError(f"{where}: {J} channels and no 'joints' attribute naming them "
-                                   f"(data_specs/heatmaps.md)", r.path)
-            names = list(skeleton("h36m17").names)
-        else:
-            names = _text_list(raw, "'joints'", where, r.path)
-        if len(names) != J:
-            raise DwbenchError(f"{where}: 'joints' names {len(names)} channels, the heatmaps have {J}", r.path)
-        self.names = names
-        try:                                                       # refuses a set that lacks a joint, naming it
-            channel_plan(names, f"{where}: ")
-        except DwbenchError as e:
-            raise DwbenchError(e.message, r.path) from None
-        frames = r.small("frames")
-        if frames is None:
-            if T_file != n_frames:
-                raise DwbenchError(f"{where}: heatmaps have {T_file} frames, the sequence has {n_frames} (`dwbench "
-                                   f"inspect STORE --sequences`); give 'frames' (the sequence frame of each row) "
-                                   f"for a file that covers more", r.path)
-            self.rows = np.arange(n_frames)
-        else:
-            self.rows = self._rows(np.asarray(frames), T_file, n_frames)
         affine = np.asarray(r.small("affine"))
         if affine.dtype.kind not in "iuf" or affine.shape != (V, T_file, 2, 3):
             raise DwbenchError(f"{where}: affine must be (V={V}, T={T_file}, 2, 3) numbers like the heatmaps, got "
@@ -258,21 +307,6 @@ class ImportedHeatmaps:
         self.size = max(H, W)
         self.hw = (H, W)
         self.shape = (V, n_frames, 17, self.size, self.size)
-
-    def _rows(self, frames: np.ndarray, T_file: int, n_frames: int) -> np.ndarray:
-        """Row of the file for each sequence frame 0..T-1, from ``frames`` (T_file,) (sequence frame of each row)."""
-        where, path = self.name, self.reader.path
-        if frames.shape != (T_file,) or frames.dtype.kind not in "iu":
-            raise DwbenchError(f"{where}: 'frames' must be {T_file} integers (one per heatmap row), got "
-                               f"{frames.dtype} {frames.shape}", path)
-        if len(np.unique(frames)) != T_file:
-            raise DwbenchError(f"{where}: 'frames' lists a frame twice", path)
-        row_of = {int(f): i for i, f in enumerate(frames)}
-        missing = [t for t in range(n_frames) if t not in row_of]
-        if missing:
-            raise DwbenchError(f"{where}: 'frames' lacks {len(missing)} of the sequence's {n_frames} frames (first: "
-                               f"{missing[0]}); every frame needs heatmaps", path)
-        return np.array([row_of[t] for t in range(n_frames)], dtype=np.int64)
 
     def _raw(self, v: int, t0: int, t1: int) -> np.ndarray:
         """The file's rows of sequence frames t0..t1 of view ``v`` (t1 - t0, J, H, W), read as contiguous runs."""

@@ -42,12 +42,13 @@ def parse_source(source: str) -> tuple[str, str, dict]:
     ``"gt"`` -> ``("gt", "gt", {})``; ``"synthetic:sb-like,seed=3"`` -> ``("synthetic:sb-like,seed=3",
     "synthetic", {"profile": "sb-like", "seed": 3})``; ``"synthetic:sb-systematic,share=0.25"`` -> its
     options with ``"share": 0.25`` (profiles with a systematic part only); ``"heatmaps:PATH"`` ->
-    ``("heatmaps:<file stem>", "heatmaps", {"path": PATH})``; anything else is a source a converter read
-    (``"cpn"``).
+    ``("heatmaps:<file stem>", "heatmaps", {"path": PATH})``, ``"keypoints:PATH"`` likewise with kind
+    ``"keypoints"``; anything else is a source a converter read (``"cpn"``).
     """
-    if source.strip().startswith("heatmaps:"):                 # a path: its spaces are its own
-        path = Path(source.strip()[len("heatmaps:"):])
-        return f"heatmaps:{path.stem}", "heatmaps", {"path": path}
+    for kind in ("heatmaps", "keypoints"):
+        if source.strip().startswith(f"{kind}:"):              # a path: its spaces are its own
+            path = Path(source.strip()[len(kind) + 1:])
+            return f"{kind}:{path.stem}", kind, {"path": path}
     source = source.strip().replace(" ", "")
     if not source:
         raise DwbenchError("empty 2D source name")
@@ -125,6 +126,12 @@ def make_source(seq: SequenceData, source: str, gt2d: np.ndarray, seed: int) -> 
         return src
     if kind == "heatmaps":
         return heatmap_source(seq, opts["path"])
+    if kind == "keypoints":
+        # like a given source (cpn): the store renders its heatmaps from the keypoints and confidence
+        from .keypoint_import import imported_keypoints
+
+        kp, conf = imported_keypoints(opts["path"], seq.name, seq.n_views, seq.n_frames)
+        return Source2D(keypoints=kp, confidence=conf, attrs={"kind": "keypoints", "file": Path(opts["path"]).name})
     if kind == "render":
         from .render_source import render_source
 
@@ -207,10 +214,12 @@ def _store_plan(dataset: str, sources: list[str], heatmaps: str, heatmap_size: i
     if crop_from != "gt":  # only when set, so that stores written before the option keep their part key
         options["crop_from"] = crop_from
     full_config = {**(config or {}), **options}
-    # a heatmaps:PATH source is an input like the dataset's files: its hash goes into provenance and the part key
+    # a heatmaps:PATH or keypoints:PATH source is an input like the dataset's files: its hash goes into
+    # provenance and the part key
     from .heatmap_import import files_of
 
-    heatmap_files = [f for _, kind, opts in parsed if kind == "heatmaps" for f in files_of(opts["path"])]
+    heatmap_files = [f for _, kind, opts in parsed if kind in ("heatmaps", "keypoints")
+                     for f in files_of(opts["path"])]
     # so is the network file a render source runs: another model file is another detector
     model_files = [] if not any(kind == "render" for _, kind, _ in parsed) else [_render_model_file()]
     prov = provenance(full_config, seed, [*inputs, *heatmap_files, *model_files])
