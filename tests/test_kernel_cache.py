@@ -78,7 +78,9 @@ def test_damaged_cached_library_is_rebuilt_and_loaded(tmp_path):
 @needs_kernel
 def test_concurrent_first_uses_build_once(tmp_path):
     counter, cc = tmp_path / "builds", tmp_path / "counting-cc"
-    cc.write_text(f"#!/bin/sh\necho build >> {counter}\nexec {shutil.which(os.environ.get('CC', 'cc'))} \"$@\"\n")
+    real = shutil.which(os.environ.get("CC", "cc"))
+    # counts the compilations, not the `--version` each process asks for its cache key
+    cc.write_text(f'#!/bin/sh\n[ "$1" = --version ] || echo build >> {counter}\nexec {real} "$@"\n')
     cc.chmod(0o755)
     cache = tmp_path / "cache"
     script = "from dwbench.methods.densewarper import kernel; print(kernel.status())"
@@ -126,8 +128,10 @@ def test_cache_folder_follows_the_environment(monkeypatch, tmp_path):
 @pytest.fixture
 def fresh_kernel():
     kernel._load.cache_clear()
+    kernel._warn_once.cache_clear()
     yield
     kernel._load.cache_clear()
+    kernel._warn_once.cache_clear()
 
 
 def test_unusable_kernel_warns_once_per_process(monkeypatch, tmp_path, capsys, fresh_kernel):
@@ -200,3 +204,103 @@ def test_kernel_failure_raises_memory_error(monkeypatch):
     with pytest.raises(MemoryError, match="could not allocate"):
         kernel.deform_warp(torch.rand(B, J, H, W), torch.zeros(D, B, J, 9, 2, h, w), torch.zeros(D, J, J, 3, 3),
                            (1,), kernel.upsample_tables(h, w, H, W))
+
+
+def _script(path: Path, body: str) -> Path:
+    path.write_text("#!/bin/sh\n" + body)
+    path.chmod(0o755)
+    return path
+
+
+@needs_kernel
+def test_a_different_compiler_builds_a_different_library(monkeypatch, tmp_path):
+    """Same name, same flags, another compiler behind them (an upgrade, a switched alternative): its own
+    library, and the first compiler's library is still found for it."""
+    version, counter = tmp_path / "version", tmp_path / "builds"
+    real = shutil.which(os.environ.get("CC", "cc"))
+    cc = _script(tmp_path / "cc", f'if [ "$1" = --version ]; then cat {version}; exit 0; fi\n'
+                                  f'echo build >> {counter}\nexec {real} "$@"\n')
+    monkeypatch.setenv("DWBENCH_KERNEL_CACHE", str(tmp_path / "cache"))
+    version.write_text("cc (Fake) 12.2.0\nCopyright\n")
+    old = kernel._library(str(cc))
+    version.write_text("cc (Fake) 13.1.0\nCopyright\n")
+    new = kernel._library(str(cc))
+    assert new != old and old.is_file() and new.is_file()
+    version.write_text("cc (Fake) 12.2.0\nCopyright\n")
+    assert kernel._library(str(cc)) == old
+    assert counter.read_text().splitlines() == ["build", "build"]
+
+
+def test_compiler_identity_is_the_first_version_line(tmp_path):
+    cc = _script(tmp_path / "cc", 'echo "fakecc version 7.1.0 (build 3)"\necho "Target: x86_64"\n')
+    assert kernel._compiler_id(str(cc)) == "fakecc version 7.1.0 (build 3)"
+    assert kernel._compiler_id(str(tmp_path / "no-such-cc")) == ""
+    key = kernel._cache_key(b"source", "cc", "fakecc version 7.1.0 (build 3)")
+    assert key != kernel._cache_key(b"source", "cc", "fakecc version 7.2.0 (build 1)")
+    assert key != kernel._cache_key(b"source", "gcc", "fakecc version 7.1.0 (build 3)")
+
+
+@needs_kernel
+def test_unwritable_cache_folder_builds_in_a_temporary_one(tmp_path):
+    """A cache folder that cannot be created (HOME=/ under a random uid, a read-only mount; here a path through a
+    file, which no uid can create): the kernel is built in a temporary folder, with one warning naming why."""
+    (tmp_path / "file").write_text("")
+    cache = tmp_path / "file" / "cache"
+    r = _probe(cache)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["c", "c"], r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines == [f"dwbench: warning: cannot write the compiled warp's cache folder {cache}; building it in a "
+                     f"temporary folder (set DWBENCH_KERNEL_CACHE to keep it)"], r.stderr
+
+
+def test_relative_xdg_cache_home_is_ignored(monkeypatch, tmp_path):
+    monkeypatch.delenv("DWBENCH_KERNEL_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert kernel._cache_dir() == tmp_path / "home" / ".cache" / "dwbench" / "kernels"
+
+
+def test_failed_build_names_the_compiler_and_its_first_lines(monkeypatch, tmp_path, capsys, fresh_kernel):
+    cc = _script(tmp_path / "fakecc", 'if [ "$1" = --version ]; then echo "fakecc 9.9.1"; exit 0; fi\n'
+                                      "printf \"deform_warp.c: In function 'f':\\n\" >&2\n"
+                                      'printf "deform_warp.c:1:1: error: first\\n" >&2\n'
+                                      'printf "deform_warp.c:2:1: error: second\\n" >&2\n'
+                                      'printf "note: third\\nfourth\\n" >&2\nexit 1\n')
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setenv("DWBENCH_KERNEL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.delenv("DWBENCH_KERNEL", raising=False)
+    assert kernel.status().startswith("torch (")
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert f"{cc} (fakecc 9.9.1) failed: deform_warp.c:1:1: error: first | deform_warp.c:2:1: error: second | " \
+           f"note: third (all of it in {tmp_path / 'cache'}" in line, line
+    assert "fourth" not in line and line.endswith("using the PyTorch path (4-5x slower training)")
+
+
+def test_any_failure_to_load_is_the_pytorch_path_not_an_exception(monkeypatch, capsys, fresh_kernel):
+    def broken(cc):
+        raise ValueError("embedded null byte")
+
+    monkeypatch.setattr(kernel, "_library", broken)
+    monkeypatch.delenv("DWBENCH_KERNEL", raising=False)
+    x = torch.zeros(1, 1, 4, 4)
+    assert not kernel.usable(x) and not kernel.usable(x)
+    assert "ValueError: embedded null byte" in kernel.status()
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_kernel_backward_failure_raises_memory_error(monkeypatch):
+    class Failing:
+        def dw_forward(self, *args):
+            return 0
+
+        def dw_backward(self, *args):
+            return -1
+
+    monkeypatch.setattr(kernel, "_load", lambda: (Failing(), ""))
+    D, B, J, h, w, H, W = 1, 1, 2, 4, 4, 8, 8
+    offsets = torch.zeros(D, B, J, 9, 2, h, w, requires_grad=True)
+    out = kernel.deform_warp(torch.rand(B, J, H, W), offsets, torch.zeros(D, J, J, 3, 3), (1,),
+                             kernel.upsample_tables(h, w, H, W))
+    with pytest.raises(MemoryError, match="backward pass could not allocate"):
+        out.backward(torch.ones_like(out))

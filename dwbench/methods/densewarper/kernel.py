@@ -12,14 +12,17 @@ and with its PyTorch code elsewhere (GPU, or no C compiler): both compute the sa
 
 The library is compiled with the system C compiler (``$CC``, default ``cc``) into
 ``$DWBENCH_KERNEL_CACHE`` (else ``$XDG_CACHE_HOME/dwbench/kernels``, else ``~/.cache/dwbench/kernels``; with no
-home folder, a private temporary folder for the process), named by a hash of the source, the flags and the CPU.
+home folder, or a folder that cannot be written, a private temporary folder for the process, with a warning),
+named by a hash of the source, the compiler (its name and the first line of its ``--version``), the flags and the
+CPU: an upgraded or switched compiler builds its own library.
 A cached library is loaded only after its SHA-256 matches the one written beside it (``.so.sha256``) once the
 library was on the disk: a truncated, empty or altered file (an interrupted copy, a full disk, a cache shared over
 NFS) is rebuilt, never handed to ``dlopen`` (where a truncated library is a SIGBUS). Builds hold an exclusive
 ``flock`` on ``.lock`` in the cache folder, so processes starting together build once; the compiler's messages
-are kept in ``deform_warp-<key>.log``. ``DWBENCH_KERNEL=off`` disables the kernel (the PyTorch code runs);
-:func:`status` says which is in use and why, and where it cannot be used without being disabled, one warning
-line per process says so on stderr.
+are kept in ``deform_warp-<key>.log`` and the first of them are quoted when a build fails.
+``DWBENCH_KERNEL=off`` disables the kernel (the PyTorch code runs); :func:`status` says which is in use and why,
+and where it cannot be used without being disabled, one warning line per process says so on stderr. Nothing in
+here raises at the first forward: whatever stops the build or the load becomes that warning and the PyTorch path.
 """
 
 from __future__ import annotations
@@ -62,26 +65,64 @@ def _cpu_fingerprint() -> str:
     return platform.machine() + platform.processor()
 
 
+def _compiler_id(cc: str) -> str:
+    """The first line of ``cc --version`` (e.g. ``cc (Debian 12.2.0-14) 12.2.0``), the compiler behind the name;
+    ``""`` where it does not answer (then the build itself says why)."""
+    try:
+        proc = subprocess.run([cc, "--version"], capture_output=True, text=True, errors="replace", timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    lines = proc.stdout.strip().splitlines()
+    return lines[0].strip() if proc.returncode == 0 and lines else ""
+
+
+def _cache_key(source: bytes, cc: str, compiler_id: str) -> str:
+    """16 hex digits naming the library built from ``source`` by ``cc`` (answering ``compiler_id``) with
+    ``FLAGS`` for this CPU."""
+    what = "\0".join((cc, compiler_id, *FLAGS, _cpu_fingerprint())).encode()
+    return hashlib.sha256(source + b"\0" + what).hexdigest()[:16]
+
+
 def _cache_dir() -> Path:
     """Where built libraries are kept (module doc); a private temporary folder, with a warning, where there is
-    no home folder to keep them in."""
+    no home folder to keep them in (:func:`_library` also moves to one where this folder cannot be written)."""
     if os.environ.get("DWBENCH_KERNEL_CACHE"):
         return Path(os.environ["DWBENCH_KERNEL_CACHE"])
-    if os.environ.get("XDG_CACHE_HOME"):
-        return Path(os.environ["XDG_CACHE_HOME"]) / "dwbench" / "kernels"
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if os.path.isabs(xdg):  # the XDG spec: a relative value is to be ignored
+        return Path(xdg) / "dwbench" / "kernels"
     try:
         return Path.home() / ".cache" / "dwbench" / "kernels"
-    except (RuntimeError, KeyError, OSError):  # no HOME and no passwd entry (a bare container, a service)
-        return _private_dir()
+    except (RuntimeError, KeyError, OSError):  # no HOME and no passwd entry (a bare container, an OpenShift uid)
+        return _private_dir("no home folder to cache the compiled warp in")
+
+
+def _writable(folder: Path) -> bool:
+    """Whether libraries can be built in ``folder``, which is created where missing."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(folder, os.W_OK | os.X_OK)
 
 
 @functools.lru_cache(maxsize=1)
-def _private_dir() -> Path:
+def _temporary_dir() -> Path:
     d = Path(tempfile.mkdtemp(prefix="dwbench-kernels-"))  # mode 0700: no one else can place a library here
     atexit.register(shutil.rmtree, d, ignore_errors=True)
-    print("dwbench: warning: no home folder to cache the compiled warp in; building it in a temporary folder "
-          "(set DWBENCH_KERNEL_CACHE to keep it)", file=sys.stderr)
     return d
+
+
+def _private_dir(why: str) -> Path:
+    """The process's temporary build folder (removed at exit), warning once per ``why`` that it is used."""
+    _warn_once(f"{why}; building it in a temporary folder (set DWBENCH_KERNEL_CACHE to keep it)")
+    return _temporary_dir()
+
+
+@functools.lru_cache(maxsize=None)
+def _warn_once(message: str) -> None:
+    """``message`` as one ``dwbench: warning:`` line on stderr, the first time only in this process."""
+    print(f"dwbench: warning: {message}", file=sys.stderr)
 
 
 def _sha256(path: Path) -> str:
@@ -114,25 +155,34 @@ def _build_lock(folder: Path):
         os.close(fd)  # closing releases the lock
 
 
-def _build(cc: str, lib_path: Path, log: Path) -> None:
+#: how many of a failing compiler's message lines the warning quotes (all of them are in the log)
+QUOTED_LINES = 3
+
+
+def _build(cc: str, lib_path: Path, log: Path, compiler_id: str = "") -> None:
     """Compile ``SOURCE`` into ``lib_path`` and record its SHA-256 beside it, each renamed into place after it is
     on the disk (library first, so a sidecar never vouches for a library that is not whole). Raises
-    ``RuntimeError`` (why, the compiler's first message line) when the compiler fails; its messages are in ``log``."""
+    ``RuntimeError`` (the compiler, its first ``QUOTED_LINES`` stderr lines from the first error on) when the
+    compiler fails; all its messages are in ``log``."""
     with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
         out = Path(tmp) / lib_path.name
         proc = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(out), "-lm"], capture_output=True, text=True,
                               errors="replace", timeout=120)
+        kept = False
         try:  # the compiler's warnings and errors, for whoever asks why the kernel is not used
             if (proc.stdout + proc.stderr).strip():
                 log.write_text(proc.stdout + proc.stderr)
+                kept = True
             else:
                 log.unlink(missing_ok=True)
         except OSError:
             pass
         if proc.returncode != 0 or not out.is_file() or out.stat().st_size == 0:
-            first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), None) or \
-                (proc.stderr.strip().splitlines() or [f"exit status {proc.returncode}"])[0]
-            raise RuntimeError(f"{cc} failed: {first.strip()[:200]} (all of it in {log})")
+            lines = [ln.strip() for ln in proc.stderr.splitlines() if ln.strip()]
+            start = next((i for i, ln in enumerate(lines) if "error" in ln.lower()), 0)
+            quoted = " | ".join(lines[start:start + QUOTED_LINES]) or f"exit status {proc.returncode}"
+            who = f"{cc} ({compiler_id})" if compiler_id else cc
+            raise RuntimeError(f"{who} failed: {quoted[:400]}" + (f" (all of it in {log})" if kept else ""))
         fsync_path(out)
         side = Path(tmp) / (lib_path.name + ".sha256")
         side.write_text(_sha256(out) + "\n")
@@ -144,16 +194,18 @@ def _build(cc: str, lib_path: Path, log: Path) -> None:
 
 def _library(cc: str) -> Path:
     """The verified library for ``cc`` in the cache, built (or rebuilt, when it fails verification) first."""
-    src = SOURCE.read_bytes()
-    key = hashlib.sha256(src + " ".join((cc,) + FLAGS).encode() + _cpu_fingerprint().encode()).hexdigest()[:16]
+    compiler_id = _compiler_id(cc)
+    key = _cache_key(SOURCE.read_bytes(), cc, compiler_id)
     folder = _cache_dir()
     lib_path = folder / f"deform_warp-{key}.so"
-    if _verified(lib_path):
+    if _verified(lib_path):  # a read-only cache that holds the library is fine
         return lib_path
-    folder.mkdir(parents=True, exist_ok=True)
+    if not _writable(folder):  # HOME=/ under a random uid, a read-only mount
+        folder = _private_dir(f"cannot write the compiled warp's cache folder {folder}")
+        lib_path = folder / lib_path.name
     with _build_lock(folder):
         if not _verified(lib_path):  # another process may have built it while this one waited
-            _build(cc, lib_path, folder / f"deform_warp-{key}.log")
+            _build(cc, lib_path, folder / f"deform_warp-{key}.log", compiler_id)
     if not _verified(lib_path):
         raise RuntimeError(f"the library built in {folder} does not match its checksum (is the cache folder "
                            f"shared and being written?)")
@@ -171,19 +223,24 @@ def _open(lib_path: Path) -> ctypes.CDLL:
 @functools.lru_cache(maxsize=None)
 def _load() -> tuple[ctypes.CDLL | None, str]:
     """(library, "") or (None, why not); the first call of a process that cannot use the kernel, unless
-    ``DWBENCH_KERNEL=off`` asked for that, warns in one line on stderr."""
+    ``DWBENCH_KERNEL=off`` asked for that, warns in one line on stderr. Never raises: a failure here would
+    otherwise surface at the first forward of a training, as a traceback."""
     if os.environ.get("DWBENCH_KERNEL", "on").lower() in ("off", "0", "no", "false"):
         return None, "disabled by DWBENCH_KERNEL"
     cc = os.environ.get("CC", "cc")
     try:
         return _open(_library(cc)), ""
-    except (OSError, RuntimeError, AttributeError, subprocess.SubprocessError) as e:
+    except Exception as e:  # the PyTorch path computes the same warp; the warning says why
         if isinstance(e, FileNotFoundError) and e.filename == cc:
             why = f"could not build {SOURCE.name}: no C compiler {cc!r}"
         else:
-            why = f"could not build or load {SOURCE.name} with {cc!r}: {str(e).splitlines()[0][:300]}"
-    print(f"dwbench: warning: compiled warp unavailable ({why}); using the PyTorch path (4-5x slower training)",
-          file=sys.stderr)
+            detail = (str(e).splitlines() or [""])[0][:500]
+            if not isinstance(e, (OSError, RuntimeError, subprocess.SubprocessError)):
+                detail = f"{type(e).__name__}: {detail}"
+            # a failed build names the compiler itself
+            why = f"could not build or load {SOURCE.name}" + ("" if detail.startswith(cc) else f" with {cc!r}") + \
+                f": {detail}"
+    _warn_once(f"compiled warp unavailable ({why}); using the PyTorch path (4-5x slower training)")
     return None, why
 
 
