@@ -38,6 +38,9 @@ class TrainTask(Protocol):
     """What a learned method hands to :func:`train`."""
 
     method: str
+    #: torch device types the task can train on (``"cpu"``, ``"cuda"``, ``"mps"``); a task without accelerator
+    #: support declares ``("cpu",)``
+    devices: tuple[str, ...]
 
     def config(self) -> dict:
         """Architecture + schedule + data options; stored in checkpoints and compared on resume/load."""
@@ -186,7 +189,7 @@ def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quie
     """Train ``task``'s model into ``out_dir``, resuming from ``out_dir/checkpoint.pt`` if present.
 
     ``device`` (:func:`dwbench.device.resolve_device`): where the model, the batches and the loss live; a task
-    that declares ``devices`` without it is refused there (``auto`` falls back to the CPU). Not part of the
+    whose ``devices`` do not include it is refused there (``auto`` falls back to the CPU). Not part of the
     training options: a training may resume on another device; checkpoints and model.pt hold CPU tensors.
 
     Returns the final record (also saved as ``out_dir/model.pt``): method, config, train config,
@@ -214,7 +217,7 @@ class _Session:
     def __init__(self, task: TrainTask, out: Path, cfg: TrainConfig, device: str):
         self.task, self.out, self.cfg = task, out, cfg
         self.task_cfg = _plain(task.config())  # as a checkpoint holds it, so the two compare equal
-        self.dev = device_for(device, getattr(task, "devices", ("cpu",)), task.method)
+        self.dev = device_for(device, task.devices, task.method)
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed % (2 ** 32))
         self.model = task.build_model().to(self.dev)

@@ -62,9 +62,9 @@ def test_training_tasks_declare_their_devices(store, tmp_path, monkeypatch):
     ada = make_train_task("adafuse", store, source=SB, input="full")
     monkeypatch.setattr(dwbench.device, "resolve_device", lambda name="auto": torch.device("cuda"))
     assert device_for("cuda", dw.devices, dw.method).type == "cuda"
-    assert device_for("auto", getattr(ada, "devices", ("cpu",)), ada.method).type == "cpu"
+    assert device_for("auto", ada.devices, ada.method).type == "cpu"
     with pytest.raises(DwbenchError, match="CPU only"):
-        device_for("cuda", getattr(ada, "devices", ("cpu",)), ada.method)
+        device_for("cuda", ada.devices, ada.method)
 
 
 def test_cli_refuses_an_absent_device_in_one_line(store, tmp_path):

@@ -22,6 +22,7 @@ class ToyTask:
     """Noisy linear regression with a BatchNorm and dropout, so RNG and buffers matter."""
 
     method = "toy"
+    devices = ("cpu",)
 
     def __init__(self, crash_at=None, width=4):
         self.crash_at, self.width, self.calls = crash_at, width, 0

@@ -1,14 +1,14 @@
 """The method registry: every 3D pose method of the benchmark, by name.
 
-Each module of this package defines one :class:`dwbench.methods.base.Method` subclass decorated with
-``@register("name")``. The modules are discovered on first use of :data:`METHODS` (:func:`available`), so a
-method that is not implemented is simply absent from ``dwbench run --method``.
+The modules of :data:`METHOD_MODULES` each define :class:`dwbench.methods.base.Method` subclasses decorated with
+``@register("name")``; they are imported on first use of :data:`METHODS` (:func:`available`), which keeps torch
+out of commands that need no method. The other modules of the package (``base``, ``observations``, the nets
+``adafuse_net`` and ``mcc_net``) are building blocks, not methods.
 """
 
 from __future__ import annotations
 
 import importlib
-import pkgutil
 from typing import Callable
 
 from ..errors import DwbenchError
@@ -16,8 +16,8 @@ from .base import Method
 
 METHODS: dict[str, type[Method]] = {}
 
-# Modules of this package that are helpers, not methods.
-_NOT_METHODS = {"base", "observations"}
+#: the modules that register methods (the registry lists their methods sorted by name)
+METHOD_MODULES = ("triangulate", "interpolate", "mcc", "adafuse", "densewarper")
 _discovered = False
 
 
@@ -37,9 +37,8 @@ def _discover() -> None:
     if _discovered:
         return
     _discovered = True
-    for info in pkgutil.iter_modules(__path__):
-        if not info.name.startswith("_") and info.name not in _NOT_METHODS:
-            importlib.import_module(f"{__name__}.{info.name}")
+    for module in METHOD_MODULES:
+        importlib.import_module(f"{__name__}.{module}")
 
 
 def available() -> list[str]:
@@ -63,8 +62,8 @@ def make_train_task(name: str, store, **options):
     if name not in METHODS:
         raise DwbenchError(f"unknown method {name!r} (available: {', '.join(available())})")
     cls = METHODS[name]
-    if not cls.learned or not hasattr(cls, "train_task"):
-        trained = ", ".join(n for n in available() if METHODS[n].learned and hasattr(METHODS[n], "train_task"))
+    if not cls.learned:
+        trained = ", ".join(n for n in available() if METHODS[n].learned)
         raise DwbenchError(f"method {name!r} is not trained (trainable: {trained or 'none'})")
     return cls.train_task(store, **cls.check_train_options(options))
 
@@ -82,7 +81,7 @@ def train_method(name: str, store, out, *, quiet: bool = False, options: dict | 
 
     task = make_train_task(name, store, **(options or {}))
     given = {k: v for k, v in train_options.items() if v is not None}
-    cfg = TrainConfig(**{**getattr(METHODS[name], "train_defaults", {}), **given})
+    cfg = TrainConfig(**{**METHODS[name].train_defaults, **given})
     return train(task, out, cfg, quiet=quiet, inputs=[store], device=device)
 
 

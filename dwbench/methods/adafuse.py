@@ -300,6 +300,7 @@ class AdaFuseTrainTask:
     """
 
     method = METHOD
+    devices = ("cpu",)
 
     def __init__(self, store, *, source: str = "gt", input: str = "full", interval: int = 1, window=None, seed=0,
                  width: str = "cpu", loss: str = "smooth2d", confidence: str = "own", frame_stride: int = 100,

@@ -34,6 +34,9 @@ class Method:
     predicts_subset: ClassVar[bool] = False
     # torch devices predict() can use (the runner sets ``self.device``); numpy methods run on the CPU
     devices: ClassVar[tuple[str, ...]] = ("cpu",)
+    # a learned method's :class:`dwbench.train.TrainConfig` defaults (epochs, batch size, lr, ...), which the
+    # command line's values override
+    train_defaults: ClassVar[dict[str, Any]] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -62,6 +65,12 @@ class Method:
         self.options: dict[str, Any] = self.check_options(options)
         if self.learned and self.options.get("checkpoint") is None:
             raise DwbenchError(f"method {self.name!r} is learned: give --checkpoint (from `dwbench train`)")
+
+    @classmethod
+    def train_task(cls, store, **options):
+        """The :class:`dwbench.train.TrainTask` of a learned method on ``store`` with its checked training
+        ``options`` (``source``, ``input``, ``interval``, its own); every learned method implements it."""
+        raise DwbenchError(f"method {cls.name!r} is not trained")
 
     def predict(self, seq, source: str, schedule) -> np.ndarray:
         """Poses (N_out, J, 3), mm, world frame, one per ``schedule.output_frames``; NaN for a joint the method

@@ -140,6 +140,7 @@ class MCCTrainTask:
     """
 
     method = METHOD
+    devices = ("cpu",)
 
     def __init__(self, store, *, source: str = "gt", interval: int = 1, window: int = 4, width: int = 128,
                  layers: int = 3, velocity_weight: float = 0.5, frame_stride: int = 5, max_val_sequences: int = 8,
