@@ -17,22 +17,12 @@ from dwbench.data.blazepose_images import letterbox_box
 from dwbench.data.prepare import gt_keypoints
 from dwbench.data.sample import sample_sequences
 from dwbench.data.store import open_store
-from dwbench.errors import DwbenchError
+from render_extra import has_extra, needs_extra
 from dwbench.geometry.camera import Camera, apply_affine, crop_affine
 
 SIZE, T = 512, 6   # the renderer casts rays on a grid of 8 px steps
 
 
-def _has_extra() -> bool:
-    try:
-        blazepose.model_path()
-    except DwbenchError:
-        return False
-    return True
-
-
-needs_extra = pytest.mark.skipif(not _has_extra(), reason="the 'render' extra (ai-edge-litert + the model) is "
-                                                          "not installed")
 
 
 def _scaled(cam: Camera, s: float) -> Camera:
@@ -218,7 +208,7 @@ def test_bad_image_inputs_are_refused_in_one_line(recording, tmp_path):
         ("small", [small, *good[1:]], "image_size"),
         ("3 --images", good[:3], "one image folder or video per camera"),
     ]
-    if _has_extra():            # a bad frame further on is found while the network reads the view
+    if has_extra():             # a bad frame further on is found while the network reads the view
         mid = _write_folder(tmp_path / "mid", [np.zeros((SIZE, SIZE, 3), np.uint8)] * T)
         (mid / "frame_0003.png").write_bytes(b"")
         cases.append(("frame_0003.png", [mid, *good[1:]], "cannot read"))

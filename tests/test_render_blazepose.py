@@ -20,19 +20,10 @@ from dwbench.data.render_source import CROP_SIZE, decode, render_views
 from dwbench.data.sample import sample_sequences
 from dwbench.data.specs import skeleton
 from dwbench.errors import DwbenchError
+from render_extra import needs_extra
 from dwbench.geometry.camera import apply_affine, crop_affine, invert_affine, pixel_rays, project
 
 
-def _has_extra() -> bool:
-    try:
-        blazepose.model_path()
-    except DwbenchError:
-        return False
-    return True
-
-
-needs_extra = pytest.mark.skipif(not _has_extra(), reason="the 'render' extra (ai-edge-litert + the model) is "
-                                                          "not installed")
 
 
 @pytest.fixture(scope="module")
