@@ -24,6 +24,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check dwbench tests benchmarks    # lint (pyproject.toml [tool.ruff]) before the tests
+	$(BIN)/mypy                                   # types of dwbench/ (pyproject.toml [tool.mypy])
 	$(BIN)/python -m pytest
 
 clean:

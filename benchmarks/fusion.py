@@ -1,10 +1,12 @@
-"""Epipolar fusion speed: today's per-pair fans vs the vectorised all-pairs pass, one run, real S9 cameras.
+"""Epipolar fusion speed: today's numpy/torch pass vs the compiled pass, one run, real S9 cameras.
 
-Prints JSON measured in one run, per heatmap size (64 and 96 px; 17 joints, 4 views): the per-pair
-implementation (``epipolar_max_per_pair``: one numpy fan per view pair) and the vectorised one (``epipolar_max``:
-every fan of the group in one batched pass, the line maxima as torch gathers), timed alternately so that both
-see the same machine; ms per group for one group and for a batch of groups in one call, the speed-up (target
->= 9x, i.e. <= 2.5 ms per group at 64 px on 2 cores) and whether the outputs are identical (bit for bit).
+Prints JSON measured in one run, per heatmap size (64 and 96 px; 17 joints, 4 views): today's vectorised pass
+(``epipolar_max(..., compiled=False)``: every fan of the group in one batched numpy pass, the line maxima as torch
+gathers), the compiled one (``epipolar_max``: the bins, line maxima and lookups in ``epipolar_fan.c``) and, for
+reference, the per-pair implementation it all started from (``epipolar_max_per_pair``), timed alternately so that
+they see the same machine; ms per group for one group and for a batch of groups in one call, the ratio today /
+compiled (target: <= 2.5 ms per group at 64 px) and whether the outputs are identical (bit for bit). The load
+average before and after the run is part of the JSON: the timings mean little without it on a shared machine.
 For scale, at 64 px: the explicit per-pixel reference (timed once) and a vectorised gather of every pixel's exact
 (unbinned) line, with its mean difference to the binned result.
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -22,11 +25,12 @@ import torch
 
 from dwbench.geometry.camera import apply_affine, crop_affine, load_h36m_cameras, project
 from dwbench.geometry.epipolar import fundamental_from_cameras
+from dwbench.methods.densewarper import fusion_kernel
 from dwbench.methods.densewarper.fusion import (clip_sample_indices, default_samples, epipolar_max,
                                                 epipolar_max_per_pair, epipolar_max_reference, heatmap_cameras)
 from _timing import best_ms
 
-TARGET_MS, TARGET_SPEEDUP = 2.5, 9.0
+TARGET_MS = 2.5
 
 
 def group(size: int, joints: int = 17, sigma: float = 2.0, seed: int = 0):
@@ -75,16 +79,20 @@ def one_size(size: int, repeats: int, batch: int) -> dict:
     groups = [group(size, seed=s) for s in range(batch)]
     h, cams = groups[0]
     hb, camsb = torch.stack([g[0] for g in groups]), [g[1] for g in groups]
-    E_old, E_new, E_batch = epipolar_max_per_pair(h, cams), epipolar_max(h, cams), epipolar_max(hb, camsb)
-    identical = torch.equal(E_old, E_new) and all(
-        torch.equal(epipolar_max_per_pair(*g), E_batch[b]) for b, g in enumerate(groups))
-    ms = side_by_side({"today": lambda: epipolar_max_per_pair(h, cams), "new": lambda: epipolar_max(h, cams),
-                       "new_batch": lambda: epipolar_max(hb, camsb)}, repeats)
-    return {"heatmap": size, "today_ms": ms["today"], "new_ms": ms["new"], "speedup": ms["today"] / ms["new"],
-            "batch": batch, "new_batch_ms_per_group": ms["new_batch"] / batch,
-            "speedup_batch": ms["today"] / (ms["new_batch"] / batch),
-            "identical": bool(identical), "max_abs_diff": float((E_old - E_new).abs().max()),
-            "groups_per_second": 1000.0 / ms["new"]}
+    E_today, E_new = epipolar_max(h, cams, compiled=False), epipolar_max(h, cams)
+    B_today, B_new = epipolar_max(hb, camsb, compiled=False), epipolar_max(hb, camsb)
+    identical = (torch.equal(E_today, E_new) and torch.equal(B_today, B_new)
+                 and torch.equal(epipolar_max_per_pair(h, cams), E_new))
+    ms = side_by_side({"today": lambda: epipolar_max(h, cams, compiled=False),
+                       "new": lambda: epipolar_max(h, cams),
+                       "today_batch": lambda: epipolar_max(hb, camsb, compiled=False),
+                       "new_batch": lambda: epipolar_max(hb, camsb),
+                       "per_pair": lambda: epipolar_max_per_pair(h, cams)}, repeats)
+    return {"heatmap": size, "today_ms": ms["today"], "new_ms": ms["new"], "ratio": ms["today"] / ms["new"],
+            "batch": batch, "today_batch_ms_per_group": ms["today_batch"] / batch,
+            "new_batch_ms_per_group": ms["new_batch"] / batch, "ratio_batch": ms["today_batch"] / ms["new_batch"],
+            "per_pair_ms": ms["per_pair"], "identical": bool(identical),
+            "max_abs_diff": float((E_today - E_new).abs().max()), "groups_per_second": 1000.0 / ms["new"]}
 
 
 def main() -> None:
@@ -98,11 +106,12 @@ def main() -> None:
     repeats = args.repeats or (3 if args.quick else 15)
     sizes = (24, 32) if args.quick else (64, 96)
     res = {"benchmark": "fusion", "quick": args.quick, "threads": args.threads, "joints": 17, "views": 4,
-           "repeats": repeats, "target_ms_at_64": TARGET_MS, "target_speedup": TARGET_SPEEDUP}
+           "repeats": repeats, "target_ms_at_64": TARGET_MS, "compiled": fusion_kernel.status(),
+           "load_average_before": os.getloadavg(), "cpus": os.cpu_count()}
     res["sizes"] = {str(s): one_size(s, repeats, args.batch) for s in sizes}
+    res["load_average_after"] = os.getloadavg()
     main_size = res["sizes"][str(sizes[0])]
-    res["meets_target"] = bool(main_size["identical"] and main_size["speedup"] >= TARGET_SPEEDUP
-                               and (args.quick or main_size["new_ms"] <= TARGET_MS))
+    res["meets_target"] = bool(main_size["identical"] and (args.quick or main_size["new_ms"] <= TARGET_MS))
     # for scale, at the first size: the per-pixel reference and every pixel's exact (unbinned) line
     h, cams = group(sizes[0])
     E = epipolar_max(h, cams)

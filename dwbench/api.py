@@ -1,16 +1,16 @@
 """Any method on plain arrays: your own cameras and 2D detections (or heatmaps) in, 3D poses out.
 
-:func:`predict` writes the arrays as a one-sequence store in a temporary folder (the same checks as
-``dwbench prepare``: shapes, finiteness, camera sanity), builds the schedule of the input regime and runs the
-method exactly as ``dwbench run`` would, so an array-level result and a CLI result of the same data are the same.
-Errors are :class:`dwbench.errors.DwbenchError`, as from the CLI.
+:func:`predict` holds the arrays in memory as a one-sequence store would hold them
+(:class:`dwbench.data.arrays.ArraySequence`: the same checks as ``dwbench prepare``, shapes, finiteness, camera
+sanity; the same crops and heatmaps as ``build_store(..., heatmaps="params", crop_from="source")``) and writes
+nothing to disk. It builds the schedule of the input regime and runs the method exactly as ``dwbench run`` would,
+so an array-level result and a CLI result of the same data are the same, bit for bit. Errors are
+:class:`dwbench.errors.DwbenchError`, as from the CLI.
 """
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -47,7 +47,7 @@ def predict(method: str, *, cameras: Sequence, keypoints: np.ndarray, confidence
         keypoints: (V, T, J, 2) px in each view's original image (h36m17 joints), one row per frame of every
             view: the schedule decides which of them the method may read. NaN marks a missed detection.
         confidence: (V, T, J) in [0, 1] (default 1); 0 marks a missed detection (data_specs/store.md).
-        heatmaps: optional (V, T, J, H, W) heatmaps with ``heatmap_affine`` (V, T, 2, 3) image px -> heatmap px;
+        heatmaps: optional (V, T, J, H, H) heatmaps with ``heatmap_affine`` (V, T, 2, 3) image px -> heatmap px;
             without them, heatmap methods read Gaussians rendered at the keypoints in crops around them.
         input, interval, window, seed: the schedule (:class:`dwbench.RunSpec`); fps: the frame rate (Hz).
         checkpoint: a trained model (``dwbench train --out`` folder) for learned methods.
@@ -57,10 +57,9 @@ def predict(method: str, *, cameras: Sequence, keypoints: np.ndarray, confidence
     Returns:
         :class:`Prediction` (output frames, poses in mm, the schedule).
     """
-    from .data.prepare import build_store
+    from .data.arrays import ArraySequence
     from .geometry.camera import Camera
-    from .data.sequence import SequenceData, Source2D
-    from .data.store import open_store
+    from .data.sequence import Source2D
     from .methods import get_method
     from .methods.observations import Observations
 
@@ -80,18 +79,13 @@ def predict(method: str, *, cameras: Sequence, keypoints: np.ndarray, confidence
     src = Source2D(keypoints=kp, confidence=conf, attrs={"kind": "given"},
                    heatmaps=None if heatmaps is None else np.asarray(heatmaps, dtype=np.float16),
                    heatmap_affine=None if heatmap_affine is None else np.asarray(heatmap_affine, np.float32))
-    # no ground truth here: the store wants one, the methods never read it (crops come from the 2D given)
-    seq = SequenceData(subject="S0", action="given", subaction=0, gt3d=np.zeros((T, J, 3), np.float32),
-                       cameras=cams, fps=float(fps), sources={"given": src}, split="test")
     opts = dict(options, **({"checkpoint": checkpoint} if checkpoint is not None else {}))
     m = get_method(method, **opts)
     if spec.input not in m.inputs:
         raise DwbenchError(f"method {method!r} does not take --input {spec.input} (takes: {', '.join(m.inputs)})")
-    with tempfile.TemporaryDirectory(prefix="dwbench-api-") as tmp:
-        path = build_store([seq], Path(tmp) / "given.h5", dataset="given", sources=["given"],
-                           heatmaps="params", heatmap_size=heatmap_size, quiet=True, crop_from="source")
-        with open_store(path) as store:
-            s = store.sequence(store.sequence_names()[0])
-            schedule = spec.schedule(T, V, float(fps))
-            poses = np.asarray(m.predict(Observations(s, "given"), "given", schedule), dtype=np.float32)
+    # no ground truth here: crops come from the 2D given, and the methods never read one
+    seq = ArraySequence(subject="S0", action="given", subaction=0, cameras=cams, fps=float(fps),
+                        sources={"given": src}, heatmap_size=heatmap_size)
+    schedule = spec.schedule(T, V, float(fps))
+    poses = np.asarray(m.predict(Observations(seq, "given"), "given", schedule), dtype=np.float32)
     return Prediction(frames=np.asarray(schedule.output_frames), poses=poses, schedule=schedule)

@@ -73,6 +73,10 @@ def run_benchmarks(benchmarks_dir: str | os.PathLike | None = None, *, quick: bo
         ``{"quick": bool, "machine": machine(), "benchmarks": {stem: run_benchmark(...)}}``.
     """
     d = Path(benchmarks_dir) if benchmarks_dir else default_benchmarks_dir()
+    if not d.is_dir() and not benchmarks_dir:
+        # an installed package (site-packages) has no benchmarks/ beside it: they ship with the source tree
+        raise DwbenchError(f"no benchmarks/ folder beside the dwbench package (at {d}); pass --benchmarks-dir "
+                           f"with the benchmarks/ folder of a dwbench source tree")
     if not d.is_dir():
         raise DwbenchError("benchmarks folder not found", d)
     scripts = sorted(p for p in d.glob("*.py") if not p.name.startswith("_"))

@@ -7,14 +7,16 @@ status 3; ``--verbose`` shows the traceback instead.
 
 from __future__ import annotations
 
-import math
 import sys
 
 import click
 
 from .device import DEVICES
 from .errors import DwbenchError, exit_with
-from .run_spec import INPUTS, SCORE_AT, RunSpec
+from .cli_options import FiniteFloat, RegistryChoice, given, settings
+from .data.prepare_spec import PrepareSpec
+from .run_spec import RunSpec
+from .train_config import TrainConfig
 
 
 class _Group(click.Group):
@@ -50,25 +52,15 @@ def cli(ctx, verbose):
     ctx.obj["verbose"] = verbose
 
 
-class _Finite(click.FloatRange):
-    """A float range that also refuses NaN and infinities (``FloatRange`` lets NaN through its comparisons)."""
-
-    def convert(self, value, param, ctx):
-        rv = super().convert(value, param, ctx)
-        if not math.isfinite(rv):
-            self.fail(f"{value!r} is not a finite number.", param, ctx)
-        return rv
-
-
 #: Ranges of the numeric options, checked by click before any work starts (one line and exit 2 otherwise).
 _MAX_INT = 2 ** 31 - 1
 COUNT = click.IntRange(1, _MAX_INT)                       # frames, steps, strides, sizes: at least one
 SEED = click.IntRange(0, 2 ** 32 - 1)                     # numpy seeds are non-negative 32-bit
 JOBS = click.IntRange(0, 1024)                            # 0 = one per CPU
 HEATMAP_SIZE = click.IntRange(4, 1024)
-POSITIVE = _Finite(0.0, min_open=True)
-NON_NEGATIVE = _Finite(0.0)
-PROBABILITY = _Finite(0.0, 1.0, max_open=True)
+POSITIVE = FiniteFloat(0.0, min_open=True)
+NON_NEGATIVE = FiniteFloat(0.0)
+PROBABILITY = FiniteFloat(0.0, 1.0, max_open=True)
 
 
 class _Device(click.ParamType):
@@ -90,22 +82,6 @@ class _Device(click.ParamType):
 DEVICE = _Device()
 
 
-class _MethodChoice(click.Choice):
-    """``--method`` choices read from the registry when first needed (importing methods pulls in torch)."""
-
-    def __init__(self):
-        super().__init__([], case_sensitive=True)
-
-    @property
-    def choices(self):
-        from .methods import available
-        return available()
-
-    @choices.setter
-    def choices(self, value):
-        pass
-
-
 def renamed(old: str, new: str):
     """A hidden option ``old`` that refuses itself with a pointer to ``new`` (one line, exit 2)."""
     def refuse(ctx, param, value):
@@ -120,27 +96,21 @@ Example:
   dwbench schedule interleaved --interval 2 --views 4 --frames 48 --show
   dwbench schedule nonuniform --window 10 --seed 1 --plot nonuniform.png""")
 @click.argument("kind", type=click.Choice(["full", "interleaved", "nonuniform", "sync"]))
-@click.option("--interval", type=COUNT, default=1, show_default=True, help="Frames K between capture slots.")
-@click.option("--window", type=COUNT, default=None, help="Slots X per window (nonuniform; X > views).")
-@click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of the random placement/jitter/drops.")
+@settings(RunSpec.options(), into="run", only=("interval", "window", "seed", "jitter_ms", "drop", "score_at"))
 @click.option("--views", type=click.IntRange(2, 64), default=4, show_default=True, help="Number of views V.")
 @click.option("--frames", type=COUNT, default=48, show_default=True, help="Frames in the sequence.")
 @click.option("--fps", type=POSITIVE, default=50.0, show_default=True, help="Frame rate (Hz).")
-@click.option("--jitter-ms", type=NON_NEGATIVE, default=0.0, show_default=True, help="Capture-time jitter sigma (ms).")
-@click.option("--drop", type=PROBABILITY, default=0.0, show_default=True, help="Probability a capture is lost.")
-@click.option("--score-at", type=click.Choice(SCORE_AT), default=RunSpec.score_at, show_default=True,
-              help="A pose at capture frames, or at every frame.")
 @renamed("--output", "--score-at")
 @click.option("--show", is_flag=True, help="Print the timeline (views x frames).")
 @click.option("--plot", type=click.Path(dir_okay=False), default=None, help="Draw the timeline into a PNG.")
-def schedule_cmd(kind, interval, window, seed, views, frames, fps, jitter_ms, drop, score_at, show, plot):
+def schedule_cmd(kind, run, views, frames, fps, show, plot):
     """Show which view captures which frame under a schedule KIND."""
     from .console import results_console
     from .schedule import make_schedule
     from .schedule_view import plot_timeline, summary, timeline_text
 
-    s = make_schedule(kind, frames, views, interval=interval, window=window, seed=seed, fps=fps,
-                      jitter_ms=jitter_ms, drop=drop, output=score_at)
+    s = make_schedule(kind, frames, views, interval=run["interval"], window=run["window"], seed=run["seed"], fps=fps,
+                      jitter_ms=run["jitter_ms"], drop=run["drop"], output=run["score_at"])
     click.echo(summary(s))
     if show:
         results_console().print(timeline_text(s))
@@ -154,42 +124,22 @@ Example:
   dwbench run --store runs/sample.h5 --method triangulate --input sparse --interval 6 --out runs/sparse6
   dwbench run --store runs/sample.h5 --method interp-slerp --input sync --interval 1 --out runs/slerp1""")
 @click.option("--store", "store", required=True, type=click.Path(), help="The store (dwbench prepare).")
-@click.option("--method", required=True, type=_MethodChoice(), help="Registered method.")
-@click.option("--input", "input_", type=click.Choice(INPUTS), default=RunSpec.input,
-              show_default=True, help="Input regime: all views every frame, interleaved views, or synchronised.")
-@click.option("--interval", type=COUNT, default=RunSpec.interval, show_default=True,
-              help="Frames K between capture slots.")
-@click.option("--window", type=COUNT, default=RunSpec.window, help="Non-uniform window X (with --input sparse).")
-@click.option("--source", default=RunSpec.source, show_default=True, help="2D source in the store (gt, cpn, ...).")
-@click.option("--split", default=RunSpec.split, show_default=True, help="Split whose sequences are run.")
-@click.option("--eval-stride", type=COUNT, default=RunSpec.eval_stride, show_default=True,
-              help="Score only about 1/N of each clip's frames: whole groups spread over the clip "
-                   "(every N-th group at interval 1).")
+@click.option("--method", required=True, type=RegistryChoice("dwbench.methods:available"), help="Registered method.")
+@settings(RunSpec.options(), into="spec", build=lambda **fields: RunSpec.from_fields("run", **fields))
+@renamed("--output", "--score-at")
 @click.option("--fill", type=click.Choice(["hold", "linear"]), default=None,
               help="Sparse triangulation: hold each view's last 2D, or interpolate it.")
 @click.option("--checkpoint", type=click.Path(), default=None, help="model.pt of a learned method.")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE",
               help="Method option (repeatable); `dwbench options METHOD` lists them.")
-@click.option("--seed", type=SEED, default=RunSpec.seed, show_default=True,
-              help="Schedule seed (nonuniform, jitter, drop).")
-@click.option("--score-at", type=click.Choice(SCORE_AT), default=RunSpec.score_at, show_default=True,
-              help="Output a pose (and score it) at capture frames, or at every frame.")
-@renamed("--output", "--score-at")
-@click.option("--jitter-ms", type=NON_NEGATIVE, default=RunSpec.jitter_ms, show_default=True,
-              help="Capture-time jitter sigma (ms).")
-@click.option("--drop", type=PROBABILITY, default=RunSpec.drop, show_default=True,
-              help="Probability a capture is lost.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder to create.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--device", type=DEVICE, default="auto", show_default=True,
               help="Where a torch method runs (auto: CUDA when present; numpy methods use the CPU).")
-def run_cmd(store, method, input_, interval, window, source, split, eval_stride, fill, checkpoint, option, seed,
-            score_at, jitter_ms, drop, out, quiet, device):
+def run_cmd(store, method, spec, fill, checkpoint, option, out, quiet, device):
     """Run a METHOD on a store's split and write predictions, schedule and metrics to --out."""
     from .runner import method_options, run
 
-    spec = RunSpec(input=input_, interval=interval, window=window, source=source, split=split,
-                   eval_stride=eval_stride, seed=seed, score_at=score_at, jitter_ms=jitter_ms, drop=drop)
     m = run(store, method, out=out, spec=spec, options=method_options(option, fill=fill, checkpoint=checkpoint),
             progress=not quiet, device=device)
     regime = f"window {m['window']}" if m.get("window") else f"interval {m['interval']}"
@@ -216,10 +166,9 @@ Examples:
               help="Output format (default: from --out's suffix, else markdown); csv/json are tidy: one row per "
                    "run x action x metric.")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write here instead of stdout.")
-@click.option("--table", "kind", type=click.Choice(["per-action", "interval", "nonuniform", "ablation",
-                                                    "efficiency", "3dhp"]),
+@click.option("--table", "kind", type=RegistryChoice("dwbench.report.tables:TABLE_KINDS"),
               default="per-action", show_default=True, help="Which table of the paper.")
-@click.option("--metric", type=click.Choice(["mpjpe", "mpjpe-abs", "p-mpjpe", "n-mpjpe", "mpjve"]),
+@click.option("--metric", type=RegistryChoice("dwbench.metrics:REPORT_METRICS"),
               default="mpjpe", show_default=True, help="Error shown in the table.")
 @click.option("--paper", is_flag=True, help="Add the paper's published rows and ours - paper deltas.")
 @click.option("--standalone/--no-standalone", default=None,
@@ -259,31 +208,11 @@ _FORMAT_NAMES = {"latex": "LaTeX", "markdown": "Markdown", "csv": "CSV", "json":
 
 
 def _prepare_options(f):
-    """Options shared by every ``prepare`` subcommand."""
+    """Options shared by every ``prepare`` subcommand: :class:`PrepareSpec`'s settings, ``--out``, ``--overwrite``
+    and ``--quiet`` (:func:`_build_options` turns them into :func:`dwbench.data.prepare.build_store` keywords)."""
     f = click.option("--quiet", is_flag=True, help="No progress bar.")(f)
-    f = click.option("--jobs", type=JOBS, default=0, show_default=True, help="Worker processes writing sequences "
-                     "side by side (0 = one per CPU; the store is the same for every value).")(f)
-    f = click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of synthetic sources.")(f)
-    f = click.option("--truncate", default="3", show_default=True, help="Cut each heatmap Gaussian to a window "
-                     "of +-N sigma (3 = the official generator's), or 'none' for whole Gaussians.")(f)
-    f = click.option("--sigma", type=_Finite(0.0, 256.0, min_open=True), default=None,
-                     help="Heatmap Gaussian sigma, heatmap px [default: heatmap size / 32, i.e. 2 at 64]")(f)
-    f = click.option("--crop-from", type=click.Choice(["gt", "source"]), default="gt", show_default=True,
-                     help="Crop box around the GT joints (official) or around each source's own 2D joints.")(f)
-    f = click.option("--crop", "crop_size", type=COUNT, default=256, show_default=True,
-                     help="Image crop side the heatmaps stand for, px.")(f)
-    f = click.option("--heatmap-size", type=HEATMAP_SIZE, default=64, show_default=True, help="Heatmap H = W, px.")(f)
-    f = click.option("--heatmaps", type=click.Choice(["params", "dense", "none"]), default="params",
-                     show_default=True, help="Store Gaussian parameters (rendered on read), dense float16 "
-                     "heatmaps, or none.")(f)
-    f = click.option("--source", "sources", multiple=True, default=("gt",), show_default=True,
-                     help="2D source (repeatable): gt, synthetic:PROFILE[,seed=N][,share=S] (S in [0, 1]: the "
-                     "systematic share of sb-systematic's error), render:blazepose[,seed=N] (a real network on "
-                     "rendered people; the 'render' extra), heatmaps:PATH (your own heatmaps: an .h5 with a group per "
-                     "sequence, a folder of per-sequence .h5/.npz files or one .npz; channels joined to h36m17 by "
-                     "name; data_specs/heatmaps.md; e.g. --source heatmaps:my_hrnet.h5), keypoints:PATH (your own "
-                     "2D keypoints, px, same layouts and joint names; heatmaps rendered from them; e.g. --source "
-                     "keypoints:my_rtmpose.h5), or one the data provides.")(f)
+    f = settings(PrepareSpec.options(), into="store_settings", names={"crop_size": "--crop", "sources": "--source"},
+                 build=lambda **fields: PrepareSpec(**fields).build_options())(f)
     f = click.option("--out", required=True, type=click.Path(dir_okay=False), help="Store file to write.")(f)
     f = click.option("--overwrite", is_flag=True, help="Replace a file at --out that is not a dwbench store (an "
                      "existing store is replaced anyway; an input never is).")(f)
@@ -293,13 +222,7 @@ def _prepare_options(f):
 def _build_options(opts: dict) -> dict:
     """The ``_prepare_options`` of a command as :func:`dwbench.data.prepare.build_store` keywords."""
     opts = dict(opts)
-    opts["sources"] = list(opts["sources"])
-    t = str(opts["truncate"]).strip().lower()
-    try:
-        opts["truncate"] = None if t == "none" else float(t)
-    except ValueError:
-        raise click.BadParameter(f"--truncate must be a number of sigmas or 'none', got {t!r}") from None
-    return opts
+    return {**opts.pop("store_settings"), **opts}
 
 
 @cli.group("prepare", epilog="""\b
@@ -471,14 +394,12 @@ def prepare_custom_cmd(ctx, out, calibration, keypoints, images, gt3d, fps, timi
     confidence 0). --source adds sources beside it (gt, synthetic:... need --gt3d); crops are around the GT
     joints with --gt3d, else around the detections. With --images instead: BlazePose on the frames (a two-pass
     crop from the images alone) -> the 2D source `blazepose` with the network's heatmaps."""
-    from click.core import ParameterSource
-
     from .data.converters.custom import prepare_custom
 
     opts = _build_options(build_opts)
-    if ctx.get_parameter_source("sources") == ParameterSource.DEFAULT:
+    if not given(ctx, "store_settings", "sources"):
         opts["sources"] = None  # the detections only (the shared default, gt, needs ground truth)
-    if ctx.get_parameter_source("crop_from") == ParameterSource.DEFAULT:
+    if not given(ctx, "store_settings", "crop_from"):
         opts["crop_from"] = None
     path = prepare_custom(calibration, list(keypoints), out, gt3d=gt3d, fps=fps, timing=timing, t0_ms=t0_ms,
                           layout=layout, subject=subject, action=action, split=split, images=list(images),
@@ -495,17 +416,8 @@ Examples:
 Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--method", required=True, help="Learned method (interp-mcc, adafuse, ...).")
 @click.option("--store", "store", required=True, type=click.Path(), help="The store (dwbench prepare).")
-@click.option("--source", default="gt", show_default=True, help="2D source in the store (gt, cpn, ...).")
-@click.option("--input", "input_", type=click.Choice(["full", "sparse", "sync"]), default=None,
-              help="Input regime the model is trained for (default: the method's).")
-@click.option("--interval", type=COUNT, default=None, help="Frames K between capture slots (default 1).")
-@click.option("--epochs", type=COUNT, default=None, help="Passes over the training items (method default).")
-@click.option("--max-steps", type=COUNT, default=None, help="Stop after this many steps in total.")
-@click.option("--val-every", type=COUNT, default=None,
-              help="Also validate every N steps and before the first (the convergence curve).")
-@click.option("--batch-size", type=COUNT, default=None, help="Items per step (method default).")
-@click.option("--lr", type=POSITIVE, default=None, help="Adam learning rate (method default).")
-@click.option("--seed", type=SEED, default=None, help="Random seed (default 0).")
+@settings(RunSpec.options(), into="regime", only=("source", "input", "interval"), optional="the method's")
+@settings(TrainConfig.options(), into="train", optional="the method's")
 @click.option("--width", default=None, help="Network width (adafuse: cpu, official or conv,feat,dist,mlp...).")
 @click.option("--loss", default=None, help="Training loss (adafuse: smooth2d, the default, or mse).")
 @click.option("--option", "option", multiple=True, metavar="KEY=VALUE",
@@ -514,15 +426,13 @@ Rerunning the same command resumes from OUT/checkpoint.pt.""")
 @click.option("--device", type=DEVICE, default="auto", show_default=True,
               help="Where the model trains (auto: CUDA when present; methods without device support use the CPU).")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Training folder (model.pt).")
-def train_cmd(method, store, source, input_, interval, epochs, max_steps, val_every, batch_size, lr, seed, width, loss,
-              option, quiet, device, out):
+def train_cmd(method, store, regime, train, width, loss, option, quiet, device, out):
     """Train a learned METHOD on the store's train split into --out (resumable)."""
     from .methods import train_method
     from .runner import method_options
 
-    options = method_options(option, source=source, input=input_, interval=interval, width=width, loss=loss)
-    rec = train_method(method, store, out, quiet=quiet, device=device, epochs=epochs, max_steps=max_steps,
-                       val_every=val_every, batch_size=batch_size, lr=lr, seed=seed, options=options)
+    options = method_options(option, width=width, loss=loss, **regime)
+    rec = train_method(method, store, out, quiet=quiet, device=device, options=options, **train)
     last = rec["log"][-1] if rec["log"] else {}
     val = {k: round(v, 3) for k, v in last.items() if k.startswith("val_") and isinstance(v, float)}
     loss_now = last.get("loss", float("nan"))
@@ -560,9 +470,18 @@ def _exit_if_failed(failed: list[str], what: str, how: str) -> None:
 
 def _echo_sweep(result: dict) -> None:
     """The sweep's summary; exit status 1 when a job failed (finished cells stay reusable: rerun, or rerun with
-    --retry-failed once the cause is fixed)."""
+    --retry-failed once the cause is fixed), 3 in one line when every failed job was stopped by a fault of the
+    machine (a full disk: the same command retries them)."""
     counts = ", ".join(f"{n} {k}" for k, n in sorted(result["counts"].items()))
     click.echo(f"cells: {counts}; report {result['report'][0]}; index {result['index']}")
+    faults = result.get("faults") or {}
+    if result["failed"] and set(result["failed"]) <= set(faults):
+        from .errors import EnvironmentFault
+
+        log, error = next(iter(faults.items()))
+        more = f" (and {len(faults) - 1} more job(s))" if len(faults) > 1 else ""
+        exit_with(EnvironmentFault(f"{error.removeprefix('dwbench: error: ') or 'a fault of the machine'}{more}; "
+                                   f"log: {log}; rerun the same command to resume"))
     _exit_if_failed(result["failed"], "job(s)", "rerun with --retry-failed")
 
 
@@ -582,17 +501,27 @@ def _sweep_options(f):
 @cli.command("options", epilog="""\b
 Examples:
   dwbench options densewarper
-  dwbench options            # every method""")
+  dwbench options            # the run, training and prepare settings, then every method
+  dwbench options --markdown > docs/settings.md""")
 @click.argument("methods", nargs=-1)
-def options_cmd(methods):
-    """List each METHOD's run options (--option of `dwbench run`) and training options (of `dwbench train`)."""
+@click.option("--markdown", is_flag=True, help="Print the whole reference as Markdown (docs/settings.md).")
+def options_cmd(methods, markdown):
+    """List the run, training and prepare settings, and each METHOD's run options (--option of `dwbench run`)
+    and training options (of `dwbench train`)."""
     from .methods import METHODS, available
     from .options import describe
+    from .settings_reference import markdown as reference, spec_lines
 
+    if markdown:
+        click.echo(reference(), nl=False)
+        return
     names = available()
     for name in methods:
         if name not in names:
             raise DwbenchError(f"unknown method {name!r} (available: {', '.join(names)})")
+    if not methods:
+        for line in spec_lines():
+            click.echo(line)
     for name in methods or names:
         cls = METHODS[name]
         click.echo(f"{name}: {cls.label} (--input {', '.join(cls.inputs)})")
@@ -601,8 +530,10 @@ def options_cmd(methods):
             click.echo("  " + line)
         if cls.learned:
             click.echo("  training options (dwbench train --option):")
-            for line in describe(cls.TRAIN_OPTIONS):
+            for line in describe(cls.train_option_spec()):
                 click.echo("  " + line)
+            if cls.train_defaults:
+                click.echo("  training defaults: " + ", ".join(f"{k}={v}" for k, v in cls.train_defaults.items()))
 
 
 @cli.command("sweep", epilog="""\b

@@ -119,9 +119,9 @@ def sigterm_as_interrupt():
 
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:
-    """In a child process (a ``preexec_fn`` or a pool initializer): Linux sends it ``sig`` when the thread that
-    started it dies (a sweep's job processes get SIGTERM, stop cleanly and leave a resumable state when their
-    sweep is SIGKILLed; prepare's workers get SIGKILL). Elsewhere it does nothing."""
+    """In a child process (a pool initializer): Linux sends it ``sig`` when the *thread* that started it dies
+    (prepare's workers, started from its main thread, get SIGKILL; a sweep's jobs, started from pool threads,
+    use a lifeline pipe instead: :func:`dwbench.sweep.jobs.start`). Elsewhere it does nothing."""
     try:
         import ctypes
 

@@ -11,11 +11,19 @@ Definitions follow the literature (VideoPose3D ``common/loss.py``; MPI-INF-3DHP 
 - :func:`p_mpjpe`: protocol 2, after a per-pose similarity Procrustes alignment (rotation, uniform scale,
   translation; reflections are excluded).
 - :func:`n_mpjpe`: root-relative error after the least-squares uniform scale of the prediction about the root.
-- :func:`mpjve`: error of finite-difference velocities over (possibly non-contiguous) output frames.
+- :func:`mpjve`: error of finite-difference velocities over (possibly non-contiguous) output frames
+  (:func:`velocity_error_per_output`: the same, one value per output).
 - :func:`pck`, :func:`auc`: percent of joints within a threshold, root-relative (MPI-INF-3DHP).
+
+:data:`METRICS` is the registry of the metrics a run computes: each one's ``dwbench report --metric`` name,
+metrics.json key, table title, per-output function, direction and unit. The runner, the report, the CLI's
+choices and the tests of data_specs/metrics.schema.json all read it.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -218,3 +226,82 @@ def aggregate_per_action(errors: np.ndarray, actions: np.ndarray) -> dict:
     per_action = {a: float(errors[names == a].mean()) for a in order}
     return {"avg": float(np.mean(list(per_action.values()))), "per_action": per_action,
             "all": float(errors.mean())}
+
+
+# -- the registry of a run's metrics -----------------------------------------------------------------------------
+
+def velocity_error_per_output(pred: np.ndarray, target: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """:func:`mpjve` aligned with the outputs: entry i is the velocity error between outputs i-1 and i.
+
+    Args:
+        pred, target: (N, J, 3) mm, one sequence's poses at the increasing output frames ``frames`` (N,).
+    Returns:
+        (N,) mm per frame; NaN at the first output, which has no velocity.
+    """
+    vel = np.full(pred.shape[0], np.nan)
+    if pred.shape[0] > 1:
+        vel[1:] = mpjve(pred, target, frames)
+    return vel
+
+
+#: ``(pred, target, frames, root) -> (N,)``: the signature of every :attr:`Metric.function`
+PerOutput = Callable[[np.ndarray, np.ndarray, np.ndarray, int], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One metric of a run: how it is named, stored, titled and computed.
+
+    Attributes:
+        name: the ``dwbench report --metric`` name (``p-mpjpe``).
+        key: the metrics.json key (``p_mpjpe_mm``), a ``$defs/metric`` block of data_specs/metrics.schema.json.
+        title: the header of its column in tables (``P-MPJPE (mm)``), also the tables' caption.
+        function: ``(pred, target, frames, root) -> (N,)``: pred, target (N, J, 3) mm (world frame) at the
+            increasing output frames ``frames`` (N,) of one sequence, ``root`` the root joint's index; one value
+            per output, NaN where it has none.
+        lower_is_better: a smaller value is the better result (errors); False for PCK and AUC.
+        unit: ``mm``, ``mm/frame`` or ``%``.
+        report: ``dwbench report --metric`` offers it (the error a table shows); PCK and AUC are columns of the
+            ``3dhp`` table instead.
+    """
+
+    name: str
+    key: str
+    title: str
+    function: PerOutput = field(repr=False, compare=False)
+    lower_is_better: bool = True
+    unit: str = "mm"
+    report: bool = True
+
+
+#: Every metric of metrics.json, in its order there; root-relative ones use the store's root joint.
+METRICS: tuple[Metric, ...] = (
+    Metric("mpjpe", "mpjpe_mm", "MPJPE (mm)",
+           lambda pred, target, frames, root: mpjpe_root_relative(pred, target, root)),
+    Metric("mpjpe-abs", "mpjpe_abs_mm", "absolute MPJPE (mm)",
+           lambda pred, target, frames, root: mpjpe(pred, target)),
+    Metric("p-mpjpe", "p_mpjpe_mm", "P-MPJPE (mm)",
+           lambda pred, target, frames, root: p_mpjpe(pred, target)),
+    Metric("n-mpjpe", "n_mpjpe_mm", "N-MPJPE (mm)",
+           lambda pred, target, frames, root: n_mpjpe(pred, target, root)),
+    Metric("mpjve", "mpjve_mm", "MPJVE (mm/frame)",
+           lambda pred, target, frames, root: velocity_error_per_output(pred, target, frames), unit="mm/frame"),
+    Metric("pck150", "pck150", "PCK",
+           lambda pred, target, frames, root: pck(pred, target, 150.0, root),
+           lower_is_better=False, unit="%", report=False),
+    Metric("auc", "auc", "AUC",
+           lambda pred, target, frames, root: auc(pred, target, root=root),
+           lower_is_better=False, unit="%", report=False),
+)
+#: metrics.json's metric keys, in order
+METRIC_KEYS: tuple[str, ...] = tuple(m.key for m in METRICS)
+#: the choices of ``dwbench report --metric``
+REPORT_METRICS: tuple[str, ...] = tuple(m.name for m in METRICS if m.report)
+
+
+def metric_by_key(key: str) -> Metric:
+    """The registered metric stored under metrics.json key ``key``; raises :class:`DwbenchError` if none is."""
+    for m in METRICS:
+        if m.key == key:
+            return m
+    raise DwbenchError(f"unknown metrics.json metric key {key!r} (one of {', '.join(METRIC_KEYS)})")

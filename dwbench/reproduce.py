@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 from .errors import DwbenchError
 from .geometry.camera import data_specs_dir
@@ -37,7 +37,7 @@ def load_recipe(path: str | os.PathLike | None = None) -> dict:
 def main_source(sources: list[str]) -> str:
     """The 2D source of the paper's interval, non-uniform and ablation tables: SimpleBaseline where the store has
     it (``sb``, ``synthetic:sb-like``...), else CPN, else the first non-GT source, else ``gt``."""
-    from .report.tables import source_key
+    from .report.sources import source_key
 
     keys = {s: source_key(s) for s in sources}
     for want in ("sb", "cpn"):
@@ -99,7 +99,7 @@ def reproduce_config(store: str | os.PathLike, *, quick: bool = False, methods: 
               for m in sorted(dropped) if m not in unknown]
     if not grids:
         raise DwbenchError("no method of the reproduce configuration is available", store)
-    config = {"store": str(Path(store).resolve()), "run": dict(recipe.get("run") or {}),
+    config: dict[str, Any] = {"store": str(Path(store).resolve()), "run": dict(recipe.get("run") or {}),
               "train": dict(recipe.get("train") or {}), "grid": grids}
     if recipe.get("train_cpus"):
         config["train_cpus"] = int(recipe["train_cpus"])

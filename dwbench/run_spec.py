@@ -60,16 +60,21 @@ class RunSpec:
         drop: probability that a capture is lost.
     """
 
-    input: str = _field("full", "input regime", choices=INPUTS)
-    interval: int = _field(1, "frames between capture slots", minimum=1)
-    window: int | None = _field(None, "non-uniform window (capture slots)", type=int, minimum=2)
-    source: str = _field("gt", "2D source")
+    input: str = _field("full", "input regime: all views every frame, interleaved views, or synchronised keyframes",
+                        choices=INPUTS)
+    interval: int = _field(1, "frames K between capture slots", minimum=1)
+    window: int | None = _field(None, "non-uniform window X in capture slots (sparse input only; X > views)",
+                                type=int, minimum=2)
+    source: str = _field("gt", "2D source in the store (gt, synthetic:sb-like, ...)")
     split: str = _field("test", "split whose sequences are run")
-    eval_stride: int = _field(1, "score about 1/n of each clip's frames (every n-th group at interval 1)", minimum=1)
-    seed: int = _field(0, "schedule seed", minimum=0)
-    score_at: str = _field("capture", "frames output and scored", choices=SCORE_AT)
-    jitter_ms: float = _field(0.0, "capture-time jitter sigma (ms)", minimum=0)
-    drop: float = _field(0.0, "probability a capture is lost", minimum=0)
+    eval_stride: int = _field(1, "score only about 1/N of each clip's frames: whole groups spread over the clip "
+                                 "(every N-th group at interval 1)", minimum=1)
+    seed: int = _field(0, "seed of the schedule's random parts (non-uniform placement, jitter, drops)", minimum=0,
+                       maximum=2 ** 32 - 1)
+    score_at: str = _field("capture", "output a pose (and score it) at capture frames, or at every frame",
+                           choices=SCORE_AT)
+    jitter_ms: float = _field(0.0, "capture-time jitter sigma", minimum=0, unit="ms")
+    drop: float = _field(0.0, "probability that a capture is lost", minimum=0, below=1)
 
     @classmethod
     def from_fields(cls, where: str = "run", **fields: Any) -> "RunSpec":
@@ -83,8 +88,6 @@ class RunSpec:
 
     def __post_init__(self):
         checked = check_options("run", self.options(), dataclasses.asdict(self))
-        if not 0.0 <= checked["drop"] < 1.0:
-            raise DwbenchError(f"run: option drop={self.drop!r} is not a probability in [0, 1)")
         for k, v in checked.items():  # coerced values (a YAML 0 for jitter_ms is 0.0)
             object.__setattr__(self, k, v)
         schedule_kind(self.input, self.window)

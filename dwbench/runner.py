@@ -22,35 +22,29 @@ from .device import device_for
 from .errors import DwbenchError
 from .methods import Method, get_method
 from .methods.observations import Observations
-from .outputs import output_lock
+from .outputs import output_lock, written
 from .provenance import provenance
 from .run_spec import INPUTS, RunSpec, schedule_kind  # noqa: F401  (schedule_kind: part of this module's API)
 from .schedule import Schedule, scored_mask
+from .versions import current
 
-#: metrics.json's layout version (data_specs/metrics.schema.json)
-METRICS_SCHEMA_VERSION = 1
-# metrics.json key -> per-frame metric; all root-relative ones use the store's root joint.
-METRIC_KEYS = ("mpjpe_mm", "mpjpe_abs_mm", "p_mpjpe_mm", "n_mpjpe_mm", "mpjve_mm", "pck150", "auc")
+#: metrics.json's layout version (data_specs/metrics.schema.json; older ones are read through dwbench.versions)
+METRICS_SCHEMA_VERSION = current("metrics")
 #: metrics.json's ``no_gt3d`` (and what ``dwbench run`` prints) when no sequence of the split has 3D ground truth
 NO_GT3D = "no ground truth 3D in the store: no error can be computed (predictions are written to predictions.h5)"
 
 
 def frame_metrics(pred: np.ndarray, gt: np.ndarray, frames: np.ndarray, root: int = 0) -> dict[str, np.ndarray]:
-    """Every per-frame metric of one sequence's outputs.
+    """Every per-frame metric of one sequence's outputs: those of the registry :data:`dwbench.metrics.METRICS`.
 
     Args:
         pred, gt: (N, J, 3) mm, world frame, at output frames ``frames`` (N,) (increasing).
         root: root joint index.
     Returns:
-        ``{key: (N,)}`` for the keys of :data:`METRIC_KEYS`; ``mpjve_mm`` is NaN at the first output (entry i is the
-        velocity error between outputs i-1 and i).
+        ``{metrics.json key: (N,)}`` in the registry's order; ``mpjve_mm`` is NaN at the first output (entry i is
+        the velocity error between outputs i-1 and i).
     """
-    vel = np.full(pred.shape[0], np.nan)
-    if pred.shape[0] > 1:
-        vel[1:] = metrics.mpjve(pred, gt, frames)
-    return {"mpjpe_mm": metrics.mpjpe_root_relative(pred, gt, root), "mpjpe_abs_mm": metrics.mpjpe(pred, gt),
-            "p_mpjpe_mm": metrics.p_mpjpe(pred, gt), "n_mpjpe_mm": metrics.n_mpjpe(pred, gt, root),
-            "mpjve_mm": vel, "pck150": metrics.pck(pred, gt, 150.0, root), "auc": metrics.auc(pred, gt, root=root)}
+    return {m.key: m.function(pred, gt, frames, root) for m in metrics.METRICS}
 
 
 def _check_out(out: Path) -> Path:
@@ -110,7 +104,7 @@ def run(store_path: str | os.PathLike, method: str | Method, *, out: str | os.Pa
         with output_lock(out):  # a second run onto the same --out is refused, naming this one's PID
             tmp = _check_out(out)
             try:
-                result = _run_into(tmp, store, names, m, spec, options=options, progress=progress)
+                result = _run_into(tmp, store, names, m, spec, options=options, progress=progress, out=out)
                 if out.is_dir():
                     out.rmdir()  # empty (checked above): rename needs the name free
                 os.rename(tmp, out)
@@ -190,19 +184,28 @@ def _summary(m: Method, store, names: list[str], spec: RunSpec, options: dict, p
         "n_sequences": len(names)}
     if trained:  # where the training curve lives (dwbench report --plots draws it)
         result["train_dir"] = str(trained[0].parent.resolve())
-    for k in METRIC_KEYS:
+    for k in metrics.METRIC_KEYS:  # metrics.json holds them in the registry's order
         values = np.concatenate(per_frame[k]) if per_frame[k] else np.zeros(0)
         ok = np.isfinite(values)  # mpjve has no value at each sequence's first output
         result[k] = metrics.aggregate_per_action(values[ok], actions[ok]) if ok.any() else None
     return result
 
 
-def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, progress) -> dict[str, Any]:
-    """Predict, score and write every sequence into ``tmp`` (predictions.h5, schedule.json, metrics.json)."""
+def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, progress,
+              out: Path | None = None) -> dict[str, Any]:
+    """Predict, score and write every sequence into ``tmp`` (predictions.h5, schedule.json, metrics.json); a
+    failed write is one line naming the file under ``out`` (the run folder ``tmp`` is renamed to), with exit
+    status 3 for a full disk or a file-size limit."""
+    out = tmp if out is None else out
+
+    def write(name: str, data: str | bytes, what: str) -> None:
+        with written(tmp / name, "wb" if isinstance(data, bytes) else "w", what, shown=out / name) as fh:
+            fh.write(data)
+
     schedules: dict[int, Schedule] = {}
-    per_frame: dict[str, list[np.ndarray]] = {k: [] for k in METRIC_KEYS}
+    per_frame: dict[str, list[np.ndarray]] = {k: [] for k in metrics.METRIC_KEYS}
     actions: list[np.ndarray] = []
-    per_sequence: dict[str, float] = {}
+    per_sequence: dict[str, float | None] = {}
     excluded = {"poses": 0, "joints": 0}
     config = {"method": m.name, "options": {k: str(v) for k, v in options.items()}, **spec.as_dict()}
     trained = _checkpoint_files(options)
@@ -235,17 +238,14 @@ def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, pro
             keep = np.flatnonzero(scored)[complete]
             fm = frame_metrics(pred[keep].astype(np.float64), gt[keep].astype(np.float64),
                                sched.output_frames[keep], store.root_joint)
-            for k in METRIC_KEYS:
-                per_frame[k].append(fm[k])
+            for k, values in fm.items():
+                per_frame[k].append(values)
             actions.append(np.full(keep.size, seq.action, dtype=object))
             per_sequence[name] = float(fm["mpjpe_mm"].mean()) if keep.size else None
             bar.advance(task)
         f.flush()
         image = f.id.get_file_image()
-    try:
-        (tmp / "predictions.h5").write_bytes(image)
-    except OSError as e:
-        raise DwbenchError(f"cannot write predictions.h5: {e.strerror}", tmp.parent) from None
+    write("predictions.h5", bytes(image), "the predictions")
 
     all_actions = np.concatenate(actions) if actions else np.zeros(0, dtype=object)
     if all_actions.size == 0 and actions and not excluded["poses"]:
@@ -257,8 +257,8 @@ def _run_into(tmp: Path, store, names, m: Method, spec: RunSpec, *, options, pro
     sched0 = next(iter(schedules.values())).params()
     sched0.pop("n_frames")
     result.update(model=m.describe(), schedule=sched0, per_sequence_mpjpe_mm=per_sequence, provenance=prov)
-    (tmp / "schedule.json").write_text(json.dumps({str(n): s.to_dict() for n, s in sorted(schedules.items())}))
-    (tmp / "metrics.json").write_text(json.dumps(result, indent=2, default=str) + "\n")
+    write("schedule.json", json.dumps({str(n): s.to_dict() for n, s in sorted(schedules.items())}), "the schedule")
+    write("metrics.json", json.dumps(result, indent=2, default=str) + "\n", "the metrics")
     return result
 
 

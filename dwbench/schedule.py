@@ -26,7 +26,7 @@ still output a pose there). ``output="every-frame"`` outputs every frame from ``
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -35,6 +35,7 @@ from .run_spec import SCORE_AT as OUTPUTS  # the output modes, defined once with
 
 KINDS = ("full", "interleaved", "nonuniform", "sync")
 CAPTURE_DTYPE = np.dtype([("frame", np.int64), ("view", np.int64), ("time_ms", np.float64), ("group", np.int64)])
+_CAPTURE_FIELDS = cast("tuple[str, ...]", CAPTURE_DTYPE.names)     # a structured dtype's names are never None
 
 # Independent random streams, so that e.g. adding drops does not change a nonuniform placement.
 _STREAM_PLACEMENT, _STREAM_JITTER, _STREAM_DROP = 0, 1, 2
@@ -129,7 +130,7 @@ class Schedule:
         """JSON-able dict: the parameters plus the captures and output frames (so a reader needs no dwbench)."""
         d = self.params()
         d.update(n_groups=self.n_groups, interval_ms=self.interval_ms,
-                 captures={name: self.captures[name].tolist() for name in CAPTURE_DTYPE.names},
+                 captures={name: self.captures[name].tolist() for name in _CAPTURE_FIELDS},
                  output_frames=self.output_frames.tolist(), output_groups=self.output_groups.tolist())
         return d
 
@@ -146,7 +147,7 @@ class Schedule:
         if "captures" not in d:
             return sched
         caps = np.zeros(len(d["captures"]["frame"]), dtype=CAPTURE_DTYPE)
-        for name in CAPTURE_DTYPE.names:
+        for name in _CAPTURE_FIELDS:
             caps[name] = d["captures"][name]
         return cls(**{**sched.params(), "captures": caps,
                       "output_frames": np.asarray(d["output_frames"], dtype=np.int64),
@@ -184,7 +185,8 @@ def _check_params(kind, n_frames, n_views, interval, window, fps, jitter_ms, dro
 
 def _span_slots(kind: str, V: int, X: int | None) -> int:
     """Capture slots one group spans: one for full, V for interleaved and sync, the window X for nonuniform."""
-    return {"full": 1, "interleaved": V, "sync": V, "nonuniform": X}[kind]
+    # X is an int for nonuniform (_check_params), where alone it is read
+    return cast(int, {"full": 1, "interleaved": V, "sync": V, "nonuniform": X}[kind])
 
 
 def _nominal(kind, n_frames, V, K, X, t0, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:

@@ -20,7 +20,7 @@ import re
 import time
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 import torch
@@ -30,6 +30,7 @@ from .device import device_for, to_device
 from .errors import DwbenchError
 from .outputs import output_lock, publish, write_output, written
 from .provenance import provenance
+from .versions import migrate, stamped
 from .train_config import (CHECKPOINT, FINAL, LOG, TIMING, TrainConfig, lr_at,  # noqa: F401  (this module's API)
                            model_file)
 
@@ -168,12 +169,15 @@ def check_compatible(saved: dict, expected: dict, path: Path) -> None:
 def load_model_file(path: str | os.PathLike, method: str) -> dict:
     """Load a final ``model.pt`` (or a ``checkpoint.pt``; :func:`model_file`) and check it belongs to ``method``.
 
-    Returns the dict with ``method``, ``config``, ``state_dict``, ``provenance``.
+    Returns the dict with ``method``, ``config``, ``state_dict``, ``provenance``, migrated to the current
+    checkpoint version (:func:`dwbench.versions.migrate`; a newer one is refused).
     """
     path = model_file(path)
     if not path.exists():
         raise DwbenchError("checkpoint not found", path)
     blob = load_data(path)
+    if isinstance(blob, dict):
+        blob = migrate("checkpoint", blob, path)  # before the fields are read: a newer file may name them otherwise
     missing = [k for k in ("method", "config", "state_dict") if not isinstance(blob, dict) or k not in blob]
     if missing:
         raise DwbenchError(f"not a dwbench checkpoint (no {missing[0]!r})", path)
@@ -185,7 +189,7 @@ def load_model_file(path: str | os.PathLike, method: str) -> dict:
 
 
 def train(task: TrainTask, out_dir: str | os.PathLike, cfg: TrainConfig, *, quiet: bool = False,
-          inputs: list = (), device: str = "cpu") -> dict:
+          inputs: Sequence = (), device: str = "cpu") -> dict:
     """Train ``task``'s model into ``out_dir``, resuming from ``out_dir/checkpoint.pt`` if present.
 
     ``device`` (:func:`dwbench.device.resolve_device`): where the model, the batches and the loss live; a task
@@ -230,7 +234,10 @@ class _Session:
         self.total = self.steps_per_epoch * cfg.epochs
         if cfg.max_steps is not None:
             self.total = min(self.total, cfg.max_steps)
-        self.step, self.log, self.timing, self.elapsed, self.extended = 0, [], [], 0.0, []
+        self.step, self.elapsed = 0, 0.0
+        self.log: list[dict] = []
+        self.timing: list[dict] = []
+        self.extended: list[dict] = []
         self.validation_due = False  # a signal stopped the validation of the last logged step: redo on resume
 
     def resume(self) -> None:
@@ -241,24 +248,25 @@ class _Session:
             return
         ck = _load_checkpoint(ck_path)
         check_compatible(ck["config"], self.task_cfg, ck_path)
-        self.extended = list(ck.get("extended", []))
+        self.extended = list(ck["extended"])
         if ck["train_config"] != self.cfg.to_dict():
             self.extended.append(_extension(ck["train_config"], self.cfg.to_dict(), ck["step"], ck_path))
         self.model.load_state_dict(ck["state_dict"])
         self.optim.load_state_dict(ck["optimizer"])
         self.step, self.log = ck["step"], ck["log"]
-        self.timing, self.elapsed = ck.get("timing", []), ck.get("elapsed_s", 0.0)
-        self.validation_due = bool(ck.get("validation_due", False))
+        self.timing, self.elapsed = ck["timing"], ck["elapsed_s"]
+        self.validation_due = bool(ck["validation_due"])
 
     def write_logs(self) -> None:
         _write_lines(self.out / LOG, self.log)
         _write_lines(self.out / TIMING, self.timing)
 
     def save_checkpoint(self) -> None:
-        _atomic_save({"method": self.task.method, "config": self.task_cfg, "train_config": self.cfg.to_dict(),
-                      "state_dict": _cpu_state(self.model), "optimizer": to_device(self.optim.state_dict(), "cpu"),
-                      "step": self.step, "log": self.log, "timing": self.timing, "elapsed_s": self.elapsed,
-                      "extended": self.extended, "validation_due": self.validation_due}, self.out / CHECKPOINT)
+        _atomic_save(stamped("checkpoint", {
+            "method": self.task.method, "config": self.task_cfg, "train_config": self.cfg.to_dict(),
+            "state_dict": _cpu_state(self.model), "optimizer": to_device(self.optim.state_dict(), "cpu"),
+            "step": self.step, "log": self.log, "timing": self.timing, "elapsed_s": self.elapsed,
+            "extended": self.extended, "validation_due": self.validation_due}), self.out / CHECKPOINT)
         self.write_logs()
 
     def validate(self) -> dict:
@@ -299,14 +307,14 @@ class _Session:
         self.step += 1
         return {"step": self.step, "epoch": epoch, "loss": float(loss.item()), "lr": lr_at(cfg, epoch)}
 
-    def final_record(self, inputs: list, seconds_this_session: float) -> dict:
+    def final_record(self, inputs: Sequence, seconds_this_session: float) -> dict:
         cfg = self.cfg.to_dict()
-        return {"method": self.task.method, "config": self.task_cfg, "train_config": cfg,
-                "state_dict": _cpu_state(self.model), "log": self.log,
-                "provenance": provenance(config={"task": self.task_cfg, "train": cfg}, seed=self.cfg.seed,
-                                         inputs=inputs),
-                "train_seconds_this_session": seconds_this_session, "train_seconds": self.elapsed,
-                "timing": self.timing, "extended": self.extended}
+        return stamped("checkpoint", {
+            "method": self.task.method, "config": self.task_cfg, "train_config": cfg,
+            "state_dict": _cpu_state(self.model), "log": self.log,
+            "provenance": provenance(config={"task": self.task_cfg, "train": cfg}, seed=self.cfg.seed, inputs=inputs),
+            "train_seconds_this_session": seconds_this_session, "train_seconds": self.elapsed,
+            "timing": self.timing, "extended": self.extended})
 
 
 def _interrupted(s: _Session, out: Path) -> DwbenchError:
@@ -314,7 +322,7 @@ def _interrupted(s: _Session, out: Path) -> DwbenchError:
                         f"command to resume")
 
 
-def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs: list, device: str) -> dict:
+def _train(task: TrainTask, out: Path, cfg: TrainConfig, *, quiet: bool, inputs: Sequence, device: str) -> dict:
     """:func:`train` inside the output's lock: resume, step (validating and checkpointing on schedule) until the
     budget is spent or SIGINT/SIGTERM arrives (then checkpoint and stop with one line), write ``model.pt``."""
     from rich.progress import TextColumn
@@ -377,9 +385,13 @@ EXTENSIBLE = ("max_steps", "epochs")
 
 
 def _load_checkpoint(path: Path) -> dict:
-    """A ``checkpoint.pt`` to resume from, checked: readable, with every field a resume needs."""
+    """A ``checkpoint.pt`` to resume from, checked: readable, of a version this dwbench reads (migrated to the
+    current one: :func:`dwbench.versions.migrate`), with every field a resume needs."""
     ck = load_data(path, "cannot resume: the checkpoint is not readable; remove it to start over")
-    need = ("config", "train_config", "state_dict", "optimizer", "step", "log")
+    if isinstance(ck, dict):
+        ck = migrate("checkpoint", ck, path)
+    need = ("config", "train_config", "state_dict", "optimizer", "step", "log", "timing", "elapsed_s", "extended",
+            "validation_due")
     missing = [k for k in need if not isinstance(ck, dict) or k not in ck]
     if missing:
         raise DwbenchError(f"cannot resume: the checkpoint has no {missing[0]!r} (not written by dwbench train?)",

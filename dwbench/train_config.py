@@ -9,6 +9,9 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
+
+from .options import Option
 
 #: the files of a training folder
 CHECKPOINT = "checkpoint.pt"
@@ -16,6 +19,13 @@ FINAL = "model.pt"
 LOG = "train_log.jsonl"
 # wall-clock seconds of training at each validation: kept apart from the log, which must be identical across runs
 TIMING = "train_timing.jsonl"
+
+
+def _field(default: Any, help: str, **kw) -> Any:
+    option = Option(default, help, **kw)
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata={"option": option})
+    return field(default=default, metadata={"option": option})
 
 
 @dataclass
@@ -37,23 +47,31 @@ class TrainConfig:
             starting point); None validates at the end of each epoch only.
     """
 
-    epochs: int = 5
-    batch_size: int = 4
-    lr: float = 1e-3
-    lr_milestones: list[int] = field(default_factory=list)
-    lr_gamma: float = 0.1
-    weight_decay: float = 0.0
-    checkpoint_every: int = 50
-    max_steps: int | None = None
-    seed: int = 0
-    grad_clip: float | None = None
-    val_every: int | None = None
+    epochs: int = _field(5, "passes over the training items", minimum=1)
+    batch_size: int = _field(4, "items per step", minimum=1)
+    lr: float = _field(1e-3, "Adam learning rate", above=0)
+    lr_milestones: list[int] = _field([], "epochs at which the learning rate is multiplied by lr_gamma", type=int,
+                                      many=True, minimum=0)
+    lr_gamma: float = _field(0.1, "learning-rate factor at each milestone", above=0)
+    weight_decay: float = _field(0.0, "Adam weight decay", minimum=0)
+    checkpoint_every: int = _field(50, "steps between checkpoints (a killed training resumes from the last)",
+                                   minimum=1)
+    max_steps: int | None = _field(None, "stop after this many steps in total (a larger value extends a finished "
+                                         "training)", type=int, minimum=1)
+    seed: int = _field(0, "random seed (initialisation, item order)", minimum=0, maximum=2 ** 32 - 1)
+    grad_clip: float | None = _field(None, "largest gradient norm (none: no clipping)", type=float, above=0)
+    val_every: int | None = _field(None, "also validate every N steps and before the first (the convergence "
+                                         "curve); none: at each epoch's end only", type=int, minimum=1)
+
+    @classmethod
+    def options(cls) -> dict[str, Option]:
+        """The fields as typed options (the ``dwbench train`` flags and a sweep's ``train:`` keys)."""
+        return {f.name: f.metadata["option"] for f in fields(cls)}
 
     def to_dict(self) -> dict:
-        d = dict(self.__dict__)
-        if d["val_every"] is None:  # checkpoints written before the option resume unchanged
-            del d["val_every"]
-        return d
+        """Every field, by name (a checkpoint's ``train_config``; older checkpoints that lack a field get it
+        from their migration, :mod:`dwbench.versions`)."""
+        return dict(self.__dict__)
 
 
 def lr_at(cfg: TrainConfig, epoch: int) -> float:

@@ -12,6 +12,7 @@ import pytest
 
 from dwbench.cli import main
 from dwbench.data.store import open_store
+from cli_helpers import tiny_store
 
 HOLD = """
 import sys, time, h5py
@@ -24,9 +25,7 @@ time.sleep(120)
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     out = tmp_path_factory.mktemp("conc") / "s.h5"
-    with pytest.raises(SystemExit) as e:
-        main(["prepare", "sample", "--quiet", "--max-frames", "40", "--heatmaps", "none", "--out", str(out)])
-    assert e.value.code == 0
+    tiny_store(out)
     return out
 
 

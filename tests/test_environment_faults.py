@@ -18,21 +18,10 @@ import numpy as np
 import pytest
 import torch
 
-from dwbench.cli import main
+from cli_helpers import TINY_MCC, cli_exit
 
 FRAMES = ["--max-frames", "20"]
-TRAIN = ["--method", "interp-mcc", "--input", "sync", "--interval", "2", "--epochs", "1", "--batch-size", "8",
-         "--option", "width=16", "--option", "layers=1", "--option", "frame_stride=10",
-         "--option", "max_val_sequences=1", "--quiet"]
-
-
-def _cli(argv, capsys=None) -> tuple[int, list[str]]:
-    if capsys is not None:
-        capsys.readouterr()
-    with pytest.raises(SystemExit) as e:
-        main(argv)
-    err = capsys.readouterr().err.strip().splitlines() if capsys is not None else []
-    return e.value.code, err
+TRAIN = TINY_MCC + ["--epochs", "1"]
 
 
 def _limited(argv: list[str], max_bytes: int, cwd: Path) -> subprocess.CompletedProcess:
@@ -59,8 +48,8 @@ def _one_line(r: subprocess.CompletedProcess, *expect: str) -> str:
 def clean(tmp_path_factory) -> Path:
     """A store written without any fault, and a run folder of it."""
     d = tmp_path_factory.mktemp("clean")
-    assert _cli(["prepare", "sample", "--quiet", *FRAMES, "--jobs", "1", "--out", str(d / "s.h5")])[0] == 0
-    assert _cli(["run", "--store", str(d / "s.h5"), "--method", "triangulate", "--out", str(d / "run"),
+    assert cli_exit(["prepare", "sample", "--quiet", *FRAMES, "--jobs", "1", "--out", str(d / "s.h5")])[0] == 0
+    assert cli_exit(["run", "--store", str(d / "s.h5"), "--method", "triangulate", "--out", str(d / "run"),
                  "--quiet"])[0] == 0
     return d
 
@@ -85,7 +74,7 @@ def _store_content(path: Path) -> dict:
 def test_report_to_a_full_device_is_an_error(clean, capsys):
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full")
-    rc, err = _cli(["report", str(clean / "run"), "--format", "latex", "--out", "/dev/full"], capsys)
+    rc, err = cli_exit(["report", str(clean / "run"), "--format", "latex", "--out", "/dev/full"], capsys)
     assert rc == 3
     assert err == ["dwbench: error: /dev/full: no space left on device (writing the LaTeX tables)"]
 
@@ -118,19 +107,19 @@ def test_prepare_under_a_file_size_limit_then_rerun(clean, tmp_path):
         assert not list(d.glob("s.h5.parts/*.tmp-*")) and not list(d.glob(".s.h5.lock"))
         assert bool(list(d.glob("s.h5.parts/*.h5"))) == (limit == size - 1)
         # the rerun in this process (--jobs does not change a store): it resumes from the parts that fit
-        assert _cli(["prepare", "sample", "--quiet", *FRAMES, "--jobs", "1", "--out", str(d / "s.h5")])[0] == 0
+        assert cli_exit(["prepare", "sample", "--quiet", *FRAMES, "--jobs", "1", "--out", str(d / "s.h5")])[0] == 0
         assert _store_content(d / "s.h5") == want, limit
         assert not (d / "s.h5.parts").exists()
 
 
 def test_train_under_a_file_size_limit_then_rerun(clean, tmp_path):
     ref, out = tmp_path / "ref", tmp_path / "model"
-    assert _cli(["train", "--store", str(clean / "s.h5"), *TRAIN, "--out", str(ref)])[0] == 0
+    assert cli_exit(["train", "--store", str(clean / "s.h5"), *TRAIN, "--out", str(ref)])[0] == 0
     r = _limited(["train", "--store", str(clean / "s.h5"), *TRAIN, "--out", str(out)],
                  (ref / "checkpoint.pt").stat().st_size - 1, tmp_path)
     _one_line(r, "checkpoint.pt: ", "file too large", "(writing the checkpoint)")
     assert not (out / "model.pt").exists() and not list(tmp_path.glob("model/*.tmp"))
-    assert _cli(["train", "--store", str(clean / "s.h5"), *TRAIN, "--out", str(out)])[0] == 0
+    assert cli_exit(["train", "--store", str(clean / "s.h5"), *TRAIN, "--out", str(out)])[0] == 0
     a, b = (torch.load(p / "model.pt", weights_only=True) for p in (ref, out))
     assert a["log"] == b["log"]
     for k in a["state_dict"]:
@@ -138,17 +127,17 @@ def test_train_under_a_file_size_limit_then_rerun(clean, tmp_path):
 
 
 def test_hdf5_errors_of_a_full_disk_are_faults_of_the_machine(tmp_path):
-    from dwbench.data.store import _environment_fault
+    from dwbench.data.store import environment_fault
     from dwbench.errors import DwbenchError, EnvironmentFault
 
     e = RuntimeError("Can't decrement id ref count (unable to extend file properly, errno = 28, error message = "
                      "'No space left on device')")
-    fault = _environment_fault(e, tmp_path / "s.h5")
+    fault = environment_fault(e, tmp_path / "s.h5")
     assert isinstance(fault, EnvironmentFault) and fault.exit_status == 3
     assert str(fault) == f"{tmp_path / 's.h5'}: no space left on device (writing the store)"
-    assert _environment_fault(OSError(27, "File too large"), tmp_path).exit_status == 3
-    assert _environment_fault(RuntimeError("Unable to open object (bad symbol table)"), tmp_path) is None
-    assert _environment_fault(ValueError("errno = 28"), tmp_path) is None
+    assert environment_fault(OSError(27, "File too large"), tmp_path).exit_status == 3
+    assert environment_fault(RuntimeError("Unable to open object (bad symbol table)"), tmp_path) is None
+    assert environment_fault(ValueError("errno = 28"), tmp_path) is None
     assert isinstance(fault, DwbenchError)  # a DwbenchError all the same: one line, wherever it is caught
 
 
@@ -159,7 +148,7 @@ def test_out_of_memory_is_one_line(clean, capsys, monkeypatch):
         raise MemoryError()
 
     monkeypatch.setattr(report, "build_table", no_memory)
-    rc, err = _cli(["report", str(clean / "run")], capsys)
+    rc, err = cli_exit(["report", str(clean / "run")], capsys)
     assert rc == 3 and len(err) == 1 and err[0].startswith("dwbench: error: out of memory"), err
 
 
@@ -172,7 +161,7 @@ def test_a_failed_torch_allocation_is_one_line_and_a_bug_keeps_its_traceback(cle
         torch.empty(2 ** 44, dtype=torch.uint8)
 
     monkeypatch.setattr(report, "build_table", huge)
-    rc, err = _cli(["report", str(clean / "run")], capsys)
+    rc, err = cli_exit(["report", str(clean / "run")], capsys)
     assert rc == 3 and len(err) == 1 and err[0].startswith("dwbench: error: out of memory (can't allocate"), err
     assert "lower --batch-size" in err[0]
 
@@ -181,7 +170,7 @@ def test_a_failed_torch_allocation_is_one_line_and_a_bug_keeps_its_traceback(cle
 
     monkeypatch.setattr(report, "build_table", bug)
     with pytest.raises(RuntimeError, match="shapes cannot be multiplied"):
-        _cli(["report", str(clean / "run")], capsys)
+        cli_exit(["report", str(clean / "run")], capsys)
 
 
 def test_written_checks_the_last_bytes_and_removes_a_partial_file(tmp_path):
@@ -204,7 +193,7 @@ def test_written_checks_the_last_bytes_and_removes_a_partial_file(tmp_path):
 
 def test_a_platform_without_file_locks_is_one_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "fcntl", None)  # what `import fcntl` finds on Windows: nothing
-    rc, err = _cli(["prepare", "sample", "--quiet", *FRAMES, "--out", str(tmp_path / "s.h5")], capsys)
+    rc, err = cli_exit(["prepare", "sample", "--quiet", *FRAMES, "--out", str(tmp_path / "s.h5")], capsys)
     assert rc == 2 and len(err) == 1 and "no fcntl file locks" in err[0], err
     assert list(tmp_path.iterdir()) == []
     # the modules that lock import all the same: the lock is refused where it is taken, not at import

@@ -13,6 +13,7 @@ import pytest
 
 from dwbench.data.prepare import prepare_sample
 from dwbench.data.store import open_store
+from dwbench.errors import DwbenchError
 from dwbench.methods import METHODS, available, get_method, train_method
 from dwbench.methods.observations import ObservationError, Observations
 from dwbench.run_spec import RunSpec
@@ -105,7 +106,21 @@ def test_method_contract(store, checkpoint, method, input_):
         assert poses.shape == (len(sched.output_frames), obs.n_joints, 3)
         assert np.isfinite(poses).all()
         np.testing.assert_array_equal(np.asarray(m.predict(obs, SB, sched)), poses)
-        if m.predicts_subset:
-            sub = np.arange(0, len(sched.output_frames), 3)
-            part = np.asarray(m.predict(obs, SB, sched, frames=sched.output_frames[sub]))
-            np.testing.assert_allclose(part, poses[sub], rtol=0, atol=1e-4)
+        # every method takes a frame subset (declared on Method.predict); one that predicts subsets computes
+        # only those, the others select them
+        sub = np.arange(0, len(sched.output_frames), 3)
+        part = np.asarray(m.predict(obs, SB, sched, frames=sched.output_frames[sub]))
+        np.testing.assert_allclose(part, poses[sub], rtol=0, atol=1e-4 if m.predicts_subset else 0)
+
+
+def test_a_frame_subset_must_be_output_frames():
+    from dwbench.methods.base import Method
+    from dwbench.schedule import make_schedule
+
+    sched = make_schedule("interleaved", 24, 4, interval=1)
+    poses = np.arange(len(sched.output_frames) * 3, dtype=np.float32).reshape(-1, 1, 3)
+    keep = sched.output_frames[[1, 4]]
+    np.testing.assert_array_equal(Method.at_frames(poses, sched, keep), poses[[1, 4]])
+    assert Method.at_frames(poses, sched, None) is poses
+    with pytest.raises(DwbenchError, match="subset of the schedule's output frames"):
+        Method.at_frames(poses, sched, np.array([sched.output_frames[-1] + 1]))

@@ -379,3 +379,27 @@ def test_the_python_api_takes_nan_for_a_missed_detection(store):
     assert np.isfinite(out["gappy"].poses).all()
     sel = np.isin(frames, GAP_FRAMES)
     assert _mpjpe_at(out["gappy"].poses, seq, frames, sel) < _mpjpe_at(out["clean"].poses, seq, frames, sel) + 5.0
+
+
+def test_densewarper_training_does_not_supervise_a_joint_its_capture_did_not_see():
+    """The warped maps of a (rank, joint) whose captured map is empty get no gradient: inference leaves that rank
+    out of the joint's DLT, so training must not pull those maps toward the target either."""
+    import torch
+
+    from dwbench.methods.densewarper.decode import loss_fn
+    from dwbench.methods.densewarper.method import DenseWarperTask
+
+    torch.manual_seed(0)
+    B, M, Jn, H = 1, 4, 5, 16
+    h = torch.rand(B, M, Jn, H, H)
+    h[0, 1, 3] = 0.0                                   # rank 1 did not see joint 3
+    refined = torch.rand(B, M, M, Jn, H, H, requires_grad=True)
+    kp = torch.full((B, M, M, Jn, 2), 7.0)
+    w = torch.ones(B, M, M, Jn)
+    task = DenseWarperTask.__new__(DenseWarperTask)    # the loss needs only its 2D loss
+    task._loss = loss_fn("l1", H)
+    task.loss(lambda h_, fused_: refined, (h, h, kp, w)).backward()
+    g = refined.grad.abs().sum(dim=(-2, -1))           # (B, M, M, J)
+    off = ~torch.eye(M, dtype=torch.bool)
+    assert (g[0, 1][off[1]][:, 3] == 0).all()          # rank 1's warps of joint 3: no gradient
+    assert (g[0, 1][off[1]][:, 2] > 0).all() and (g[0, 2][off[2]][:, 3] > 0).all()   # the others are supervised

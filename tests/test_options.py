@@ -48,7 +48,7 @@ def test_unknown_option_lists_the_accepted_ones():
 def test_every_method_declares_typed_options_with_help():
     for name in available():
         cls = METHODS[name]
-        for spec in (cls.option_spec(), cls.TRAIN_OPTIONS):
+        for spec in (cls.option_spec(), cls.train_option_spec()):
             for key, opt in spec.items():
                 assert isinstance(opt, Option) and opt.help, (name, key)
                 if opt.default is not None:  # the default is a value of the declared type

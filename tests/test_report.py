@@ -15,7 +15,7 @@ import pytest
 from dwbench.data.specs import action_short, actions
 from dwbench.errors import DwbenchError
 from dwbench.report import build_table, render, write_plots
-from dwbench.report.tables import paper_results
+from dwbench.report.paper import paper_results
 
 ACTIONS = actions()
 
@@ -302,7 +302,7 @@ def test_validation_curves_of_several_trainings(tmp_path):
     """The training log is found through the checkpoint a run read when metrics.json has no train_dir, and the
     validation curves of two trainings share one figure as their change from the first validation."""
     from dwbench.report import plots
-    from dwbench.report.tables import load_run
+    from dwbench.report.runs import load_run
 
     def log(values):
         return "".join(json.dumps({"step": 10 * i, "loss": 1.0, "val_mpjpe_mm": v}) + "\n"
@@ -418,7 +418,7 @@ def test_caption_notes_other_stores_and_action_counts(tmp_path):
 
 def test_plot_series_never_merge_two_runs_at_one_interval(tmp_path):
     from dwbench.report.plots import _add_point, _unique_run_labels
-    from dwbench.report.tables import load_run
+    from dwbench.report.runs import load_run
 
     series = {}
     r1 = load_run(make_run(tmp_path, "r1", "X", "Sparse", "gt", 1.0))
@@ -583,7 +583,7 @@ def test_a_method_keeps_its_colour_in_every_figure(tmp_path, drawn):
     from matplotlib.colors import to_hex
 
     from dwbench.report.colors import Palette
-    from dwbench.report.tables import load_run
+    from dwbench.report.runs import load_run
 
     runs = [make_run(tmp_path, f"tri_k{k}", "Triangulate", "Sparse", "sb", 20.0 + k, interval=k) for k in (1, 6)]
     runs += [make_run(tmp_path, f"dw_k{k}", "DenseWarper", "Sparse", "sb", 19.0 + k, interval=k) for k in (1, 6)]

@@ -9,6 +9,7 @@ import pytest
 
 from dwbench import runner, sweep
 from dwbench.cli import cli
+from dwbench.cli_options import cli_flags, flag
 from dwbench.errors import DwbenchError
 from dwbench.run_spec import RunSpec
 
@@ -20,11 +21,9 @@ def test_one_definition_flows_to_cli_runner_and_sweep():
     params = set(inspect.signature(runner.run).parameters)
     assert not params & set(fields) and "spec" in params
     # `dwbench run`'s options: one per field, with the field's default
-    run_cmd = cli.commands["run"]
-    by_dest = {p.name: p for p in run_cmd.params}
+    by_flag = cli_flags(cli.commands["run"])
     for name, default in fields.items():
-        p = by_dest["input_" if name == "input" else name]
-        assert p.default == default, name
+        assert by_flag[flag(name)].default == default, name
 
 
 @pytest.mark.parametrize("kw, kind", [({}, "full"), ({"input": "sparse"}, "interleaved"),
@@ -36,7 +35,7 @@ def test_kind_of_each_regime(kw, kind):
 @pytest.mark.parametrize("kw, says", [({"interval": 0}, "interval=0 is not a whole number >= 1"),
                                       ({"input": "dense"}, "input='dense' is not one of full, sparse, sync"),
                                       ({"window": 6}, "--window applies to --input sparse only"),
-                                      ({"drop": 1.0}, "drop=1.0 is not a probability"),
+                                      ({"drop": 1.0}, "drop=1.0 is not a number >= 0 and < 1"),
                                       ({"eval_stride": 2.5}, "eval_stride=2.5 is not a whole number")])
 def test_bad_values_are_refused_by_name(kw, says):
     with pytest.raises(DwbenchError) as e:

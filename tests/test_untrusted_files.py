@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from dwbench.cli import main
 from dwbench.errors import DwbenchError
+from cli_helpers import cli_exit, tiny_store
 
 MCC = ["--method", "interp-mcc", "--input", "sync", "--interval", "2"]
 TRAIN = [*MCC, "--epochs", "1", "--batch-size", "8", "--option", "width=16", "--option", "layers=1",
@@ -28,19 +28,10 @@ class Payload:
         return open, (self.marker, "w")
 
 
-def _cli(argv, capsys) -> tuple[int, list[str]]:
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as e:
-        main(argv)
-    return e.value.code, capsys.readouterr().err.strip().splitlines()
-
-
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     out = tmp_path_factory.mktemp("untrusted") / "s.h5"
-    with pytest.raises(SystemExit) as e:
-        main(["prepare", "sample", "--quiet", "--max-frames", "40", "--heatmaps", "none", "--out", str(out)])
-    assert e.value.code == 0
+    tiny_store(out)
     return out
 
 
@@ -53,7 +44,7 @@ def _payload_checkpoint(path: Path, marker: Path) -> None:
 def test_run_with_a_payload_checkpoint_runs_nothing(store, tmp_path, capsys):
     marker, model = tmp_path / "payload_ran", tmp_path / "model.pt"
     _payload_checkpoint(model, marker)
-    rc, err = _cli(["run", "--store", str(store), *MCC, "--checkpoint", str(model), "--out", str(tmp_path / "r"),
+    rc, err = cli_exit(["run", "--store", str(store), *MCC, "--checkpoint", str(model), "--out", str(tmp_path / "r"),
                     "--quiet"], capsys)
     assert rc == 2 and len(err) == 1, err
     assert err[0].startswith(f"dwbench: error: {model}: ") and "(first disallowed type: io.open)" in err[0], err
@@ -64,7 +55,7 @@ def test_resume_from_a_payload_checkpoint_runs_nothing(store, tmp_path, capsys):
     marker, out = tmp_path / "payload_ran", tmp_path / "model"
     out.mkdir()
     _payload_checkpoint(out / "checkpoint.pt", marker)
-    rc, err = _cli(["train", "--store", str(store), *TRAIN, "--out", str(out)], capsys)
+    rc, err = cli_exit(["train", "--store", str(store), *TRAIN, "--out", str(out)], capsys)
     assert rc == 2 and len(err) == 1, err
     assert "checkpoint.pt: " in err[0] and "first disallowed type: io.open" in err[0], err
     assert not marker.exists() and not (out / "model.pt").exists()
@@ -72,12 +63,12 @@ def test_resume_from_a_payload_checkpoint_runs_nothing(store, tmp_path, capsys):
 
 def test_own_checkpoints_load_weights_only_and_resume(store, tmp_path, capsys):
     out = tmp_path / "model"
-    rc, err = _cli(["train", "--store", str(store), *TRAIN, "--out", str(out)], capsys)
+    rc, err = cli_exit(["train", "--store", str(store), *TRAIN, "--out", str(out)], capsys)
     assert rc == 0, err
     for name in ("model.pt", "checkpoint.pt"):
         blob = torch.load(out / name, map_location="cpu", weights_only=True)  # the default safe globals only
         assert blob["method"] == "interp-mcc" and blob["state_dict"]
-    rc, err = _cli(["run", "--store", str(store), *MCC, "--checkpoint", str(out / "model.pt"),
+    rc, err = cli_exit(["run", "--store", str(store), *MCC, "--checkpoint", str(out / "model.pt"),
                     "--out", str(tmp_path / "r"), "--quiet"], capsys)
     assert rc == 0, err
 

@@ -78,7 +78,7 @@ def _pass(det, image: np.ndarray, centre: np.ndarray, side: float, hm_size: int)
             "box": (np.asarray(centre, np.float64), float(side))}
 
 
-def _box_of(r: dict, min_side: float):
+def _box_of(r: dict, min_side: float) -> tuple[np.ndarray, float] | None:
     """The square box (centre, side) around a pass's confident keypoints padded 1.25, or None (too few)."""
     seen = r["confidence"] >= CONFIDENT
     if seen.sum() < MIN_JOINTS:
@@ -87,7 +87,8 @@ def _box_of(r: dict, min_side: float):
     return c, float(s)
 
 
-def detect_frame(det, image: np.ndarray, track=None, hm_size: int = 64) -> tuple[dict, tuple | None]:
+def detect_frame(det, image: np.ndarray, track: tuple[np.ndarray, float] | None = None,
+                 hm_size: int = 64) -> tuple[dict, tuple[np.ndarray, float] | None]:
     """The detector (module doc) on one frame (H, W, 3) RGB uint8; ``track``: the box (centre, side) the previous
     frame of this view hands on, or None. Returns the second pass (:func:`_pass`'s dict) and the box for the next
     frame (None where the person was lost)."""
@@ -100,7 +101,7 @@ def detect_frame(det, image: np.ndarray, track=None, hm_size: int = 64) -> tuple
             tiles = [_pass(det, image, c, s0 / 2, hm_size) for c in tile_boxes(w, h)]
             best = max(tiles, key=lambda r: r["presence"])
             first = best if best["presence"] > first["presence"] else first
-    box = _box_of(first, MIN_SIDE_FRAC * s0) or first["box"]
+    box: tuple[np.ndarray, float] = _box_of(first, MIN_SIDE_FRAC * s0) or first["box"]
     second = _pass(det, image, *box, hm_size)
     handed = _box_of(second, MIN_SIDE_FRAC * s0) if second["presence"] >= PRESENT else None
     return second, handed

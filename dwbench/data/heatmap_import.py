@@ -199,11 +199,13 @@ def _reader(path: Path, seq_name: str, main: str = "heatmaps", required: tuple[s
                        f"(data_specs/heatmaps.md)", path)
 
 
-def files_of(path: str | Path) -> list[Path]:
-    """The files an import consists of (for the provenance hash): ``path`` itself, or a folder's sequence files."""
+def files_of(path: str | Path, kind: str = "heatmaps") -> list[Path]:
+    """The files an import consists of (for the provenance hash): ``path`` itself, or a folder's sequence files
+    (a ``keypoints`` import's folder also its per-view ``.json`` files, :mod:`dwbench.data.keypoint_import`)."""
     path = Path(path)
     if path.is_dir():
-        return sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in SUFFIXES)
+        suffixes = SUFFIXES + ((".json",) if kind == "keypoints" else ())
+        return sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in suffixes)
     return [path]
 
 

@@ -24,13 +24,12 @@ import numpy as np
 
 from ..errors import DwbenchError
 from ..geometry.camera import apply_affine, crop_affine
+from .prepare_spec import DEFAULT_TRUNCATE
 
 if TYPE_CHECKING:  # torch is imported where it is used: reading a params store should not pay for it
     import torch
 
 
-# The official generator's window half-width, in sigmas.
-DEFAULT_TRUNCATE = 3.0
 # Side of a crop box in units of the joints' larger extent (the official code's 1.25).
 CROP_PADDING = 1.25
 # Heatmap side px at which the official decoder constants are given (they scale with the size here).

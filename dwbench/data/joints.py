@@ -93,8 +93,9 @@ def _plan(names: tuple[str, ...], where: str) -> tuple[Point, ...]:
             return have[key]
         for alt in rules.get(key, []) if key not in seen else []:
             pts = [point(p, seen + (key,)) for p in alt]
-            if all(p is not None for p in pts):
-                return pts[0] if len(pts) == 1 else (pts[0], pts[1])
+            found = [p for p in pts if p is not None]
+            if len(found) == len(pts):
+                return found[0] if len(found) == 1 else (found[0], found[1])
         return None
 
     plan = []

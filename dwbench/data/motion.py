@@ -12,7 +12,7 @@ import re
 import zipfile
 import warnings
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -43,6 +43,15 @@ def load_motion(path: str | os.PathLike) -> dict[str, np.ndarray]:
             if rel.ndim != 3 or rel.shape[1:] != (17, 3) or root.shape != (rel.shape[0], 3):
                 raise DwbenchError(f"sequence {k!r}: rel must be (T, 17, 3) and root (T, 3), "
                                    f"got {rel.shape}, {root.shape}", p)
+            for name, a in (("rel", rel), ("root", root)):
+                # refused here, naming the array: a NaN or inf would otherwise surface frames later as numpy
+                # warnings from the camera placement before the sequence's own check
+                bad = ~np.isfinite(a) if a.dtype.kind == "f" else None
+                if a.dtype.kind not in "iuf" or (bad is not None and bad.any()):
+                    what = (f"is {a.dtype}, not numbers" if bad is None else
+                            f"has {int(bad.any(axis=-1).sum())} frame(s) with NaN or inf values (first: frame "
+                            f"{int(np.argwhere(bad)[0][0])})")
+                    raise DwbenchError(f"array '{k}/{name}' {what}", p)
             # int16 in 0.1 mm -> float32 mm (README of the motion release)
             out[k] = rel.astype(np.float32) * np.float32(0.1) + root.astype(np.float32)[:, None, :]
     return out
@@ -87,8 +96,8 @@ def check_in_view(gt3d: np.ndarray, cameras: list[Camera], where: str) -> None:
                                f"(camera {cam.name}, {int(bad.any(axis=1).sum())} frames affected)")
 
 
-def motion_to_sequences(motion: dict[str, np.ndarray], subject_of: callable, *, subjects: Iterable[str] | None,
-                        rig: str = "h36m", max_frames: int | None = None,
+def motion_to_sequences(motion: dict[str, np.ndarray], subject_of: Callable[[str], tuple], *,
+                        subjects: Iterable[str] | None, rig: str = "h36m", max_frames: int | None = None,
                         skip_outside: bool = False) -> Iterator[SequenceData]:
     """SequenceData for each motion clip (sorted by key): ``subject_of(key) -> (subject, raw action name)``.
 
@@ -146,5 +155,10 @@ def motion_sequences(motion_dir: str | os.PathLike, subjects: Iterable[str] | No
     sorted), 50 Hz, split by :func:`dwbench.data.specs.default_split`, cameras from ``rig``; ``skip_outside``
     as in :func:`motion_to_sequences`."""
     for path in motion_files(motion_dir, subjects):
-        yield from motion_to_sequences(load_motion(path), lambda k, s=path.stem: (s, k), subjects=None, rig=rig,
+        yield from motion_to_sequences(load_motion(path), _subject_is(path.stem), subjects=None, rig=rig,
                                        max_frames=max_frames, skip_outside=skip_outside)
+
+
+def _subject_is(subject: str) -> Callable[[str], tuple]:
+    """``subject_of`` for the clips of one ``S<k>.npz``: every key is a raw action of the file's subject."""
+    return lambda key: (subject, key)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Any, Iterable, cast
 
 import numpy as np
 
@@ -25,10 +25,13 @@ from . import specs
 from .heatmaps import (DEFAULT_TRUNCATE, check_truncate, crop_boxes, default_sigma, gt_modes, heatmap_affines,
                        heatmap_params)
 from .sequence import SequenceData, Source2D
-from .store import HEATMAP_MODES, SCHEMA_VERSION, SourceHeatmaps, StoreWriter, is_store_file
+from .prepare_spec import CROP_FROM, CROP_SIZE, HEATMAP_MODES, HEATMAP_SIZE
+from .store import SCHEMA_VERSION, SourceHeatmaps, StoreWriter, is_store_file
+
+if TYPE_CHECKING:
+    import concurrent.futures as cf
 
 
-CROP_FROM = ("gt", "source")
 
 
 def gt_keypoints(seq: SequenceData) -> np.ndarray:
@@ -104,7 +107,9 @@ def heatmap_source(seq: SequenceData, path: Path) -> Source2D:
 
     hm = ImportedHeatmaps(path, seq.name, seq.n_views, seq.n_frames)
     kp, conf = hm.decode()
-    return Source2D(keypoints=kp, confidence=conf, heatmaps=hm, heatmap_affine=hm.affine.astype(np.float32),
+    # cast: the lazy reader stands in for the (V, T, J, H, W) array, indexed like one in frame blocks
+    return Source2D(keypoints=kp, confidence=conf, heatmaps=cast(np.ndarray, hm),
+                    heatmap_affine=hm.affine.astype(np.float32),
                     attrs={"kind": "heatmaps", "file": Path(path).name})
 
 
@@ -130,7 +135,7 @@ def make_source(seq: SequenceData, source: str, gt2d: np.ndarray, seed: int) -> 
         # like a given source (cpn): the store renders its heatmaps from the keypoints and confidence
         from .keypoint_import import imported_keypoints
 
-        kp, conf = imported_keypoints(opts["path"], seq.name, seq.n_views, seq.n_frames)
+        kp, conf = imported_keypoints(opts["path"], seq.name, seq.n_views, seq.n_frames, cameras=seq.cameras)
         return Source2D(keypoints=kp, confidence=conf, attrs={"kind": "keypoints", "file": Path(opts["path"]).name})
     if kind == "render":
         from .render_source import render_source
@@ -144,7 +149,7 @@ def make_source(seq: SequenceData, source: str, gt2d: np.ndarray, seed: int) -> 
 
 def source_heatmaps(src: Source2D, affine: np.ndarray, *, mode: str, size: int, crop_size: int,
                     sigma: float, truncate: float | None = DEFAULT_TRUNCATE,
-                    params: np.ndarray | None = None) -> SourceHeatmaps | None:
+                    params: np.ndarray | None = None) -> SourceHeatmaps:
     """Heatmap description of one source: modes -> params in heatmap px through the crop ``affine`` (V, T, 2, 3)
     (or ``params`` as given: the ones a synthetic detector's answer was read out of)."""
     if mode == "none":
@@ -219,7 +224,7 @@ def _store_plan(dataset: str, sources: list[str], heatmaps: str, heatmap_size: i
     from .heatmap_import import files_of
 
     heatmap_files = [f for _, kind, opts in parsed if kind in ("heatmaps", "keypoints")
-                     for f in files_of(opts["path"])]
+                     for f in files_of(opts["path"], kind)]
     # so is the network file a render source runs: another model file is another detector
     model_files = [] if not any(kind == "render" for _, kind, _ in parsed) else [_render_model_file()]
     prov = provenance(full_config, seed, [*inputs, *heatmap_files, *model_files])
@@ -231,7 +236,8 @@ def _store_plan(dataset: str, sources: list[str], heatmaps: str, heatmap_size: i
 
 
 def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, dataset: str, sources: list[str],
-                heatmaps: str = "params", heatmap_size: int = 64, crop_size: int = 256, sigma: float | None = None,
+                heatmaps: str = "params", heatmap_size: int = HEATMAP_SIZE, crop_size: int = CROP_SIZE,
+                sigma: float | None = None,
                 truncate: float | None = DEFAULT_TRUNCATE, seed: int = 0, config: dict | None = None,
                 inputs: Iterable[str | os.PathLike] = (), quiet: bool = False, total: int | None = None,
                 jobs: int | None = 1, crop_from: str = "gt", overwrite: bool = False) -> Path:
@@ -295,6 +301,7 @@ def build_store(sequences: Iterable[SequenceData], out: str | os.PathLike, *, da
                     done(fv)
                 interrupts.check()  # Ctrl-C / SIGTERM stop here, between whole parts
             for name, fv in pool.drain():
+                assert writer is not None       # a part was submitted: its sequence made the writer
                 writer.adopt_part(name)
                 done(fv)
                 interrupts.check()
@@ -311,10 +318,15 @@ def write_part(writer: StoreWriter, seq: SequenceData, sources: list[str], rende
 class _Workers:
     """Runs sequence parts in ``n`` worker processes, at most ``2 * n`` sequences waiting in memory; ``n == 1``
     runs each part at once in this process. :meth:`submit` and :meth:`drain` return the keys of the parts that
-    finished (in key order)."""
+    finished (in key order). A worker's error is raised here, in this process, and so printed once, as the
+    command's one line; a worker prints nothing itself (its warnings are shown here, each once, as with one
+    job: :func:`_in_worker`)."""
 
     def __init__(self, n: int):
-        self.n, self.pool, self.pending = n, None, {}
+        self.n = n
+        self.pool: cf.ProcessPoolExecutor | None = None
+        self.pending: dict[cf.Future, Any] = {}     # the futures of the parts running, and their keys
+        self._warned: dict = {}  # the registry of the workers' warnings shown here (each shown once)
 
     def __enter__(self) -> "_Workers":
         if self.n > 1:
@@ -330,7 +342,7 @@ class _Workers:
         if self.pool is None:
             fn(*args)
             return [key]
-        self.pending[self.pool.submit(fn, *args)] = key
+        self.pending[self.pool.submit(_in_worker, fn, *args)] = key
         return self._collect(limit=2 * self.n)
 
     def drain(self) -> list:
@@ -346,10 +358,14 @@ class _Workers:
             for fut in sorted(finished, key=lambda f: self.pending[f]):
                 key = self.pending.pop(fut)
                 try:
-                    fut.result()  # a worker's error (a DwbenchError included) is raised here
+                    caught = fut.result()  # a worker's error (a DwbenchError included) is raised here
                 except cf.process.BrokenProcessPool:
                     raise DwbenchError("a worker process died (killed, or out of memory); rerun the same "
                                        "command to resume") from None
+                import warnings
+
+                for message, category, filename, lineno in caught:
+                    warnings.warn_explicit(message, category, filename, lineno, registry=self._warned)
                 keys.append(key)
         return keys
 
@@ -357,6 +373,18 @@ class _Workers:
         if self.pool is not None:
             self.pool.shutdown(wait=True, cancel_futures=True)
         return False
+
+
+def _in_worker(fn, *args) -> list[tuple]:
+    """``fn(*args)`` in a worker process, its warnings recorded instead of printed: ``[(message, category,
+    filename, lineno)]``, each distinct one once, for the parent to show (every worker printing its own copy
+    repeated the same line once per worker); a part that fails drops its warnings with it, the error says why."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fn(*args)
+    return list(dict.fromkeys((str(w.message), w.category, w.filename, w.lineno) for w in caught))
 
 
 def _with_sources(seq: SequenceData, sources: list[str], *, heatmaps: str, size: int, crop_size: int,
@@ -377,6 +405,7 @@ def _with_sources(seq: SequenceData, sources: list[str], *, heatmaps: str, size:
         if src.answer_is_heatmap:
             from .synthetic import read_out
 
+            assert src.modes is not None        # answer_is_heatmap: the answer is read out of the modes
             kp, conf, params = read_out(src.modes, own, size, sigma, truncate)
             src = dataclasses.replace(src, keypoints=kp, confidence=conf)
         out.sources[name] = src

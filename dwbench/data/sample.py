@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from importlib import resources
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -50,7 +50,7 @@ def pick_sample(motion: dict[str, np.ndarray], subject: str, n_frames: int = SAM
 def make_sample(motion_dir: str | os.PathLike, out_npz: str | os.PathLike,
                 subjects: tuple[str, ...] = SAMPLE_SUBJECTS, n_frames: int = SAMPLE_FRAMES) -> dict[str, int]:
     """Write the sample npz from the full motion files; returns ``{"S9/walking_1": n_frames, ...}``."""
-    arrays: dict[str, np.ndarray] = {}
+    arrays: dict[str, Any] = {}     # Any: numpy's stubs check savez's **kwds against its allow_pickle flag
     picked: dict[str, int] = {}
     for path in motion_files(motion_dir, subjects):
         for key, clip in pick_sample(load_motion(path), path.stem, n_frames).items():

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..geometry.camera import project
 from .store import open_store
+
+if TYPE_CHECKING:
+    from rich.console import JustifyMethod, RenderableType
 
 
 def inspect_store(path: str | os.PathLike) -> dict:
@@ -65,7 +69,7 @@ def inspect_store(path: str | os.PathLike) -> dict:
         }
 
 
-def _human_bytes(n: int) -> str:
+def _human_bytes(n: float) -> str:
     for unit in ("B", "KiB", "MiB", "GiB"):
         if n < 1024 or unit == "GiB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
@@ -93,10 +97,12 @@ def inspect_table(info: dict, sequences: bool = False):
     for name, s in info["sources"].items():
         hm = s["heatmap_mode"] if s["heatmap_mode"] == "none" else f"{s['heatmap_mode']} {s['heatmap_size']} px"
         src.add_row(name, "–" if s["mean_error_px"] is None else f"{s['mean_error_px']:.2f}", hm)
-    ref = next(iter(info["sources"].values()), {}).get("reference", "gt source")
-    parts = [head, src, f"[dim]errors against the {ref}, over all views and frames[/]"]
+    first: dict = next(iter(info["sources"].values()), {})
+    ref = first.get("reference", "gt source")
+    parts: list[RenderableType] = [head, src, f"[dim]errors against the {ref}, over all views and frames[/]"]
     if sequences:
         seqs = Table(title="sequences", title_justify="left")
+        just: JustifyMethod
         for col, just in (("name", "left"), ("subject", "left"), ("action", "left"), ("split", "left"),
                           ("frames", "right")):
             seqs.add_column(col, justify=just)

@@ -88,7 +88,9 @@ def list_profiles() -> list[str]:
 
 def profile_version(name: str) -> int:
     """The version of profile ``name`` (the newest for a bare name)."""
-    return _split_version(canonical_profile(name))[1]
+    version = _split_version(canonical_profile(name))[1]
+    assert version is not None      # every profile of noise_profiles.yaml is named <name>@<version>
+    return version
 
 
 def profile_params(name: str) -> dict:

@@ -175,10 +175,12 @@ class Camera:
             R = rodrigues(rvec)
         coeffs = np.zeros(4 if model == "fisheye" else 5) if dist is None else \
             np.asarray(dist, dtype=np.float64).reshape(-1)
+        kept: np.ndarray | None = coeffs
         if model == "opencv" and coeffs.size and not np.any(coeffs):
-            model, coeffs = "none", None  # all-zero Brown-Conrady terms are a pinhole (a zero fisheye is not)
+            model, kept = "none", None  # all-zero Brown-Conrady terms are a pinhole (a zero fisheye is not)
         t_mm = np.asarray(t, dtype=np.float64).reshape(-1) * UNITS_MM[units]
-        return cls(K=K, R=R, t=t_mm, dist=coeffs, dist_model=model, image_size=tuple(image_size), name=name)
+        return cls(K=K, R=R, t=t_mm, dist=kept,  # type: ignore[arg-type]  # None: __post_init__ fills zeros
+                   dist_model=model, image_size=tuple(image_size), name=name)
 
     # -- derived ------------------------------------------------------------------------------
     @property
@@ -213,7 +215,9 @@ class Camera:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Camera":
-        return cls(K=d["K"], R=d["R"], t=d["t"], dist=d.get("dist"), dist_model=d.get("dist_model", "none"),
+        return cls(K=d["K"], R=d["R"], t=d["t"],
+                   dist=d.get("dist"),  # type: ignore[arg-type]  # None: __post_init__ fills zeros
+                   dist_model=d.get("dist_model", "none"),
                    image_size=tuple(d.get("image_size", (1000, 1000))), name=d.get("name", ""))
 
     def __repr__(self) -> str:
@@ -344,7 +348,7 @@ def pixel_rays(camera: Camera, uv: np.ndarray, iterations: int = 20) -> np.ndarr
     return undistort_normalized(pixels_to_normalized(camera, uv), camera.dist, camera.dist_model, iterations)
 
 
-def crop_affine(centre_px: np.ndarray, size_px: np.ndarray, out_size: int) -> np.ndarray:
+def crop_affine(centre_px: np.ndarray, size_px: np.ndarray | float, out_size: int) -> np.ndarray:
     """Affine (..., 2, 3) mapping a square box (centre (..., 2), side (...,) px) onto ``out_size`` px.
 
     The box's top-left corner ``centre - side/2`` goes to ``-0.5`` and its bottom-right to

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -74,11 +75,12 @@ def triangulate_dlt(P: np.ndarray | torch.Tensor, uv: np.ndarray | torch.Tensor,
         raise DwbenchError(f"solver must be 'eigh' or 'svd', got {solver!r}")
     is_torch = isinstance(uv, torch.Tensor) or isinstance(P, torch.Tensor)
     if is_torch:
-        dtype = uv.dtype if isinstance(uv, torch.Tensor) else P.dtype
+        # P is the tensor when uv is not (is_torch)
+        dtype = uv.dtype if isinstance(uv, torch.Tensor) else cast(torch.Tensor, P).dtype
         if not dtype.is_floating_point:
             dtype = torch.get_default_dtype()
         device = next(a.device for a in (uv, P) if isinstance(a, torch.Tensor))
-        to = dict(dtype=dtype, device=device)
+        to: dict[str, Any] = dict(dtype=dtype, device=device)
         P_t, uv_t = torch.as_tensor(P, **to), torch.as_tensor(uv, **to)
         w_t = None if weights is None else torch.as_tensor(weights, **to)
     else:

@@ -77,10 +77,16 @@ def train_method(name: str, store, out, *, quiet: bool = False, options: dict | 
     method's training task; ``device`` is where it trains (:func:`dwbench.train.train`). Returns the final record
     of :func:`dwbench.train.train`.
     """
+    from ..options import check_options
     from ..train import TrainConfig, train
 
-    task = make_train_task(name, store, **(options or {}))
+    unknown = sorted(set(train_options) - set(TrainConfig.options()))
+    if unknown:
+        raise DwbenchError(f"training has no setting {unknown[0]!r} (known: {', '.join(TrainConfig.options())})")
     given = {k: v for k, v in train_options.items() if v is not None}
+    checked = check_options("training", TrainConfig.options(), given)
+    given = {k: checked[k] for k in given}
+    task = make_train_task(name, store, **(options or {}))
     cfg = TrainConfig(**{**METHODS[name].train_defaults, **given})
     return train(task, out, cfg, quiet=quiet, inputs=[store], device=device)
 

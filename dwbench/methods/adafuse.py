@@ -31,7 +31,7 @@ training option ``window``) and the architecture; another one is refused.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
@@ -56,6 +56,9 @@ from .interpolate import _joint_parents, interpolate_keyframes
 from .mcc_net import keyframe_windows, mcc_interpolate, query_positions
 from .observations import views_at_frames
 from .triangulate import fill_invalid
+
+if TYPE_CHECKING:
+    from ..schedule import Schedule
 
 METHOD = "adafuse"
 LOSSES = ("smooth2d", "mse")
@@ -180,14 +183,9 @@ class AdaFuse(Method):
                "weighted": Option(False, "weight the DLT by the learned view weights (default: the official "
                                          "binary mask)"),
                "batch": Option(16, "frames per forward", minimum=1)}
+    # full trains the synchronous model, which also serves sync input; sparse the interleaved one
+    train_inputs = ("full", "sparse", "sync")
     TRAIN_OPTIONS = {
-        "source": Option("gt", "2D source whose heatmaps are fused"),
-        "input": Option("full", "full (synchronous; also serves sync) or sparse (interleaved)",
-                        choices=("full", "sparse", "sync")),
-        "interval": Option(1, "frames between capture slots (sparse)", minimum=1),
-        "window": Option(None, "sparse, non-uniform: captures land at random in windows of this many frames",
-                         type=int, minimum=2),
-        "seed": Option(0, "seed of a non-uniform schedule", minimum=0),
         "width": Option("cpu", "network width: cpu, official or conv,feat,dist,mlp"),
         "loss": Option("smooth2d", "training loss: smooth2d (the official code's robust 2D loss) or mse (heatmaps)",
                        choices=LOSSES),
@@ -197,9 +195,9 @@ class AdaFuse(Method):
         "cache_mb": Option(1024.0, "memory for cached training inputs (MB)", minimum=0),
     }
     #: The paper's table: Adam, LR 1e-4, batch 4 (50 epochs there; the official code runs 2, the CPU default).
-    train_defaults: dict[str, Any] = {"epochs": 2, "batch_size": 4, "lr": 1e-4, "checkpoint_every": 50}
+    train_defaults: ClassVar[dict[str, Any]] = {"epochs": 2, "batch_size": 4, "lr": 1e-4, "checkpoint_every": 50}
 
-    def __init__(self, **options):
+    def __init__(self, **options: Any) -> None:
         super().__init__(**options)
         self._net: ViewWeightNet | None = None
         self._config: dict | None = None
@@ -232,6 +230,7 @@ class AdaFuse(Method):
         view_frames = latest_capture_frames(schedule, frames)
         out, step = [], int(self.options["batch"])
         with torch.no_grad():
+            assert self._config is not None     # _load sets it with the net
             for i in range(0, len(frames), step):
                 x = FrameInputs(seq, source, view_frames[i:i + step], self._config["confidence"])
                 fused, w = fused_heatmaps(self._net, x)
@@ -334,11 +333,11 @@ class AdaFuseTrainTask:
         if not first.has_heatmaps(source):
             raise DwbenchError(f"{METHOD} fuses heatmaps: source {source!r} has none; prepare the store with "
                                f"--heatmaps params or dense", self.store.path)
-        self._config = {"method": METHOD, "source": source, "train_input": input,
-                        "interval": self.spec.interval, "n_views": self.store.n_views,
-                        "n_joints": len(self.store.joint_names), "heatmap_size": first.heatmap_size(source),
-                        "widths": parse_widths(width).to_dict(), "loss": loss, "confidence": confidence,
-                        "frame_stride": frame_stride, "store": str(self.store.path)}
+        self._config: dict[str, Any] = {
+            "method": METHOD, "source": source, "train_input": input, "interval": self.spec.interval,
+            "n_views": self.store.n_views, "n_joints": len(self.store.joint_names),
+            "heatmap_size": first.heatmap_size(source), "widths": parse_widths(width).to_dict(), "loss": loss,
+            "confidence": confidence, "frame_stride": frame_stride, "store": str(self.store.path)}
         if window is not None:  # only then: configs of uniform trainings stay those of earlier versions (resume)
             self._config.update(window=self.spec.window, seed=self.spec.seed)
         self.items = np.concatenate([self._items(i, self.store.sequence(n), frame_stride)
@@ -362,7 +361,7 @@ class AdaFuseTrainTask:
         vf = latest_capture_frames(sched, frames)
         return np.concatenate([np.full((len(frames), 1), seq_index), frames[:, None], vf], axis=1)
 
-    def _val_items(self, names, n_frames: int) -> list[tuple[str, np.ndarray]]:
+    def _val_items(self, names, n_frames: int) -> list[tuple[str, np.ndarray, Schedule]]:
         per_seq = max(1, n_frames // len(names))
         out = []
         for name in names:

@@ -57,7 +57,8 @@ def slerp_directions(u0: np.ndarray, u1: np.ndarray, t: np.ndarray) -> np.ndarra
 
 
 def _topological_order(parents: np.ndarray) -> list[int]:
-    order, placed = [], set()
+    order: list[int] = []
+    placed: set[int] = set()
     while len(order) < len(parents):
         added = [j for j, p in enumerate(parents) if j not in placed and (p < 0 or p in placed)]
         if not added:
@@ -184,12 +185,13 @@ class _Interpolate(Method):
         # the label states the keyframes' weighting, like triangulate's ("Algebraic" = unweighted DLT)
         self.label = f"{'Triangulate (weighted)' if self.options['weighted'] else 'Algebraic'}+{self.interp_label}"
 
-    def predict(self, seq, source: str, schedule) -> np.ndarray:
+    def predict(self, seq, source: str, schedule, frames: np.ndarray | None = None) -> np.ndarray:
         if schedule.kind != "sync":
             raise DwbenchError(f"{self.name} needs a sync schedule, got {schedule.kind!r}")
         key_frames, key_poses = keyframe_poses(seq, source, schedule, self.options["weighted"])
         parents = _joint_parents(seq, key_poses.shape[1]) if self.mode == "slerp" else None
-        return interpolate_keyframes(key_frames, key_poses, schedule.output_frames, self.mode, parents)
+        poses = interpolate_keyframes(key_frames, key_poses, schedule.output_frames, self.mode, parents)
+        return self.at_frames(poses, schedule, frames)
 
 
 @register("interp-linear")

@@ -17,7 +17,7 @@ error between it and the following frame (continuity). Validation: the method's 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -78,12 +78,11 @@ class InterpMCC(Method):
     label = "MCC-style (reconstructed, weighted keyframes)"
     learned = True
     inputs = ("sync",)
-    OPTIONS: dict[str, Option] = {}
+    OPTIONS: ClassVar[dict[str, Option]] = {}
+    train_inputs = ("sync",)
+    train_regime = ("source", "input", "interval")
     TRAIN_OPTIONS = {
-        "source": Option("gt", "2D source of the keyframes"),
-        "input": Option("sync", "input regime (only sync)"),
-        "interval": Option(1, "frames between capture slots", minimum=1),
-        "window": Option(4, "keyframes the net reads on each side", minimum=1),
+        "keyframes": Option(4, "keyframes the net reads on each side", minimum=1),
         "width": Option(128, "hidden width", minimum=1),
         "layers": Option(3, "hidden layers", minimum=1),
         "velocity_weight": Option(0.5, "weight of the velocity term of the loss", minimum=0),
@@ -91,9 +90,9 @@ class InterpMCC(Method):
         "max_val_sequences": Option(8, "validate on at most this many sequences", minimum=1),
     }
     #: CPU-quick: a few thousand steps of a ~0.3 M-parameter net.
-    train_defaults: dict[str, Any] = {"epochs": 10, "batch_size": 64, "lr": 1e-3, "checkpoint_every": 200}
+    train_defaults: ClassVar[dict[str, Any]] = {"epochs": 10, "batch_size": 64, "lr": 1e-3, "checkpoint_every": 200}
 
-    def __init__(self, **options):
+    def __init__(self, **options: Any) -> None:
         super().__init__(**options)
         self._model: MCCNet | None = None
         self._key: tuple | None = None
@@ -105,14 +104,15 @@ class InterpMCC(Method):
             self._model, _ = load_mcc(self.options["checkpoint"], interval=interval, n_views=n_views,
                                       n_joints=n_joints)
             self._key = key
+        assert self._model is not None      # loaded with the checkpoint of self._key
         return self._model
 
-    def predict(self, seq, source: str, schedule) -> np.ndarray:
+    def predict(self, seq, source: str, schedule, frames: np.ndarray | None = None) -> np.ndarray:
         if schedule.kind != "sync":
             raise DwbenchError(f"{self.name} needs a sync schedule, got {schedule.kind!r}")
         key_frames, key_poses = keyframe_poses(seq, source, schedule)
         model = self.model_for(schedule.interval, schedule.n_views, key_poses.shape[1])
-        return mcc_interpolate(model, key_poses, key_frames, schedule.output_frames)
+        return self.at_frames(mcc_interpolate(model, key_poses, key_frames, schedule.output_frames), schedule, frames)
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()
@@ -132,7 +132,7 @@ class MCCTrainTask:
         store: path of a store with a ``train`` split.
         source: the 2D source triangulated at the keyframes.
         interval: K; keyframes are ``V * K`` frames apart (the sync schedule).
-        window, width, layers: :class:`MCCNet` architecture.
+        keyframes, width, layers: :class:`MCCNet` architecture (keyframes read on each side: the net's window).
         velocity_weight: weight of the velocity (continuity) term.
         frame_stride: use every n-th frame of the training sequences as an item's keyframe (every keyframe phase
             still occurs: the items' keyframes are triangulated at every frame).
@@ -142,13 +142,14 @@ class MCCTrainTask:
     method = METHOD
     devices = ("cpu",)
 
-    def __init__(self, store, *, source: str = "gt", interval: int = 1, window: int = 4, width: int = 128,
+    def __init__(self, store, *, source: str = "gt", interval: int = 1, keyframes: int = 4, width: int = 128,
                  layers: int = 3, velocity_weight: float = 0.5, frame_stride: int = 5, max_val_sequences: int = 8,
                  **unknown):
         if unknown:
             raise DwbenchError(f"{METHOD} training has no option {sorted(unknown)[0]!r} (accepted: source, interval, "
-                               f"window, width, layers, velocity_weight, frame_stride, max_val_sequences)")
-        opts = {"interval": interval, "window": window, "width": width, "layers": layers,
+                               f"keyframes, width, layers, velocity_weight, frame_stride, max_val_sequences)")
+        # the net's architecture calls the keyframes it reads on each side its window
+        opts = {"interval": interval, "window": keyframes, "width": width, "layers": layers,
                 "frame_stride": frame_stride, "max_val_sequences": max_val_sequences}
         interval, window, width, layers, frame_stride, max_val_sequences = (
             _int_option(opts, k) for k in ("interval", "window", "width", "layers", "frame_stride",
@@ -158,10 +159,11 @@ class MCCTrainTask:
         V = self.store.n_views
         self.spacing = V * interval
         self.velocity_weight = float(velocity_weight)
-        self._config = {"method": METHOD, "source": source, "interval": interval, "n_views": V,
-                        "n_joints": len(self.store.joint_names), "root": self.store.root_joint,
-                        "window": window, "width": width, "layers": layers, "velocity_weight": self.velocity_weight,
-                        "frame_stride": frame_stride, "store": str(self.store.path)}
+        self._config: dict[str, Any] = {
+            "method": METHOD, "source": source, "interval": interval, "n_views": V,
+            "n_joints": len(self.store.joint_names), "root": self.store.root_joint, "window": window, "width": width,
+            "layers": layers, "velocity_weight": self.velocity_weight, "frame_stride": frame_stride,
+            "store": str(self.store.path)}
         train_names = self.store.sequence_names(split="train")
         if not train_names:
             raise DwbenchError("no sequence in the train split to train interp-mcc on", self.store.path)

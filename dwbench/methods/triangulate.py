@@ -66,8 +66,8 @@ class Triangulate(Method):
         if self.options["fill"] == "linear":
             self.label += ", linear fill"
 
-    def predict(self, seq, source: str, schedule) -> np.ndarray:
+    def predict(self, seq, source: str, schedule, frames: np.ndarray | None = None) -> np.ndarray:
         kp, cf = seq.keypoints(source)
         uv_cap, cf_cap = capture_keypoints(kp, cf, schedule)
         uv, conf = views_at_frames(schedule, uv_cap, cf_cap, schedule.output_frames, self.options["fill"])
-        return triangulate_views(seq.cameras, uv, conf, self.options["weighted"])
+        return self.at_frames(triangulate_views(seq.cameras, uv, conf, self.options["weighted"]), schedule, frames)

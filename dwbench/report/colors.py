@@ -10,7 +10,9 @@ method share a colour and still differ.
 
 from __future__ import annotations
 
-from .tables import Run
+from typing import cast
+
+from .runs import Run
 
 #: 20 hues far enough apart to name: tab10 with brown and grey last (a darkened orange or any shade reads as
 #: them), then the dark ends of tab20b and tab20c
@@ -49,7 +51,7 @@ def _shade(hex_colour: str, amount: float) -> tuple[float, float, float]:
 
     rgb = to_rgb(hex_colour)
     target = 1.0 if amount > 0 else 0.0
-    return tuple(c + (target - c) * abs(amount) for c in rgb)
+    return cast("tuple[float, float, float]", tuple(c + (target - c) * abs(amount) for c in rgb))  # rgb: 3
 
 
 def _is_plain(run: Run) -> bool:

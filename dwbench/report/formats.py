@@ -7,7 +7,8 @@ import io
 import json
 
 from ..errors import DwbenchError
-from .tables import MISSING, Column, Table
+from .runs import MISSING
+from .tables import Column, Table
 
 FORMATS = ("latex", "markdown", "csv", "json")
 TIDY_COLUMNS = ("run", "method", "input_type", "source", "interval", "window", "action", "metric", "value",

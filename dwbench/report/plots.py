@@ -22,7 +22,9 @@ import numpy as np
 from ..data.specs import action_short, actions
 from ..errors import DwbenchError
 from .colors import Palette, distinct, variant_key
-from .tables import METRICS, Run, load_runs, source_title
+from .runs import Run, load_runs
+from .sources import source_title
+from .tables import METRICS
 
 _DPI = 150
 

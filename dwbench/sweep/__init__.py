@@ -18,13 +18,17 @@ registry (both listed as notes, never faked). A cell's folder ``OUT/cells/<hash>
 :func:`dwbench.provenance.config_hash` of its whole configuration, the dwbench version and git hash included,
 so a rerun skips finished cells (``run/metrics.json`` present and valid) and a changed option reruns only the
 cells it changes. A learned method's cell depends on a training job in ``OUT/train/<hash>`` hashed by the
-training configuration alone, shared by every cell that needs the same model.
+training configuration alone, shared by every cell that needs the same model. A job folder's ``config.json``
+(what was hashed) and ``job.json`` (what its process reads) carry the sweep cell ``schema_version``, which is not
+hashed (:mod:`dwbench.versions`).
 
 Every job (training or run) runs in a fresh process (``python -m dwbench.sweep JOB.json``) with
 ``OMP_NUM_THREADS`` and ``torch.set_num_threads`` set to the CPUs it was given, started by a local process pool
 or as a Ray task. A failed job leaves ``FAILED`` (and its ``log.txt``) in its folder and does not stop the others;
-``retry_failed`` reruns only those. A killed sweep rerun resumes: finished cells are skipped, trainings resume
-from their checkpoints, and a job folder is locked (``flock``) while a process works in it.
+``retry_failed`` reruns only those. A job stopped by a fault of the machine (exit status 3: a full disk) leaves
+no ``FAILED``: the same command retries it once space is freed. A killed sweep rerun resumes: finished cells are
+skipped, trainings resume from their checkpoints, and a job folder is locked (``flock``) while a process works in
+it. A job process ends with the process that started it (:func:`.jobs.start`).
 """
 
 from __future__ import annotations
@@ -72,8 +76,10 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
             :func:`default_tables`); tables_of: see :func:`plan_sweep`; notes: extra lines for the report.
 
     Returns:
-        ``{"out", "index", "report", "counts": {status: n}, "failed": [log paths], "notes", "plan", "tables"}``
-        (``plan``: the :class:`Plan` that ran, whose cells are the job folders; ``tables``: the report's
+        ``{"out", "index", "report", "counts": {status: n}, "failed": [log paths], "faults", "notes", "plan",
+        "tables"}`` (``faults``: ``{log path: its error line}`` of the failed jobs a fault of the machine stopped,
+        exit status 3, which a rerun retries; ``plan``: the :class:`Plan` that ran, whose cells are the job
+        folders; ``tables``: the report's
         ``{title: dwbench.report.Table, or why it was not built}`` of the tables with a finished cell).
     """
     path = None
@@ -112,7 +118,9 @@ def run_sweep(config: dict | str | os.PathLike, out: str | os.PathLike | None = 
     for c in plan.cells:
         s = state[c.hash]["status"]
         counts[s] = counts.get(s, 0) + 1
-    failed = [str(j.log) for j in [*plan.trains.values(), *plan.cells]
-              if state.get(j.hash, {}).get("status") == "failed"]
+    jobs = [*plan.trains.values(), *plan.cells]
+    failed = [str(j.log) for j in jobs if state.get(j.hash, {}).get("status") == "failed"]
+    faults = {str(j.log): state[j.hash].get("error", "") for j in jobs
+              if state.get(j.hash, {}).get("status") == "failed" and state[j.hash].get("fault")}
     return {"out": str(plan.out), "index": str(index), "report": [str(p) for p in report], "counts": counts,
-            "failed": failed, "notes": plan.notes, "plan": plan, "tables": built}
+            "failed": failed, "faults": faults, "notes": plan.notes, "plan": plan, "tables": built}

@@ -6,11 +6,20 @@ bug keeps its traceback there.
 
 import sys
 
-from ..errors import DwbenchError, exit_with
+from ..errors import ENVIRONMENT_ERRNOS, DwbenchError, exit_with, memory_fault, write_error
 from .jobs import worker
 
 try:
     rc = worker(sys.argv[1])
 except (DwbenchError, KeyboardInterrupt) as e:
     exit_with(e, rerun="the sweep")
+except (MemoryError, RuntimeError) as e:  # out of memory: exit status 3 as on the command line; a bug keeps its trace
+    fault = memory_fault(e)
+    if fault is None:
+        raise
+    exit_with(fault, rerun="the sweep")
+except OSError as e:
+    if e.errno not in ENVIRONMENT_ERRNOS:
+        raise
+    exit_with(write_error(e), rerun="the sweep")
 sys.exit(rc)

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..console import progress_bar
+from ..errors import EnvironmentFault
 from .jobs import _prepare_dir, is_done, is_failed
 from .plan import FAILED, Job, Plan
 
@@ -50,7 +51,7 @@ class _Loop:
         waiting, blocked = [], 0
         for job in self.todo:
             dep = self.state.get(job.needs, {}).get("status") if job.needs else "done"
-            if dep in ("failed", "blocked"):
+            if dep in ("failed", "blocked") and job.needs is not None:
                 train = self.jobs[job.needs]
                 self.state[job.hash] = {"status": "blocked", "seconds": None,
                                         "error": f"its training failed: {train.log}"}
@@ -67,7 +68,8 @@ class _Loop:
 
     def collect(self, timeout: float = 0.5) -> int:
         """Record the jobs that finished within ``timeout`` s (a failure leaves ``FAILED`` with its reason in the
-        job's folder). Returns how many finished."""
+        job's folder; a fault of the machine, exit status 3, does not: rerunning once space is freed retries the
+        job without --retry-failed). Returns how many finished."""
         finished = self.executor.wait(list(self.running), timeout=timeout)
         for handle in finished:
             job = self.running.pop(handle)
@@ -77,7 +79,10 @@ class _Loop:
             entry = {"status": "done" if ok else "failed", "seconds": res["seconds"]}
             if not ok:
                 entry["error"] = res.get("error") or _last_line(job.log)
-                (job.dir / FAILED).write_text(f"exit status {res['rc']}: {entry['error']}\n")
+                if res["rc"] == EnvironmentFault.exit_status:
+                    entry["fault"] = True
+                else:
+                    (job.dir / FAILED).write_text(f"exit status {res['rc']}: {entry['error']}\n")
                 self.echo(f"failed {job.kind} {job.dir.name} ({entry['error']}); log: {job.log}")
             self.state[job.hash] = entry
         return len(finished)

@@ -13,7 +13,7 @@ from ..errors import DwbenchError
 from ..options import check_options
 from ..provenance import code_hash, config_hash, git_hash  # noqa: F401  (git_hash: tests patch it here)
 from ..run_spec import RunSpec, check_renamed
-from ..train_config import TRAIN_FIELDS
+from ..train_config import TRAIN_FIELDS, TrainConfig
 
 
 # `dwbench run` options of a cell (RunSpec's fields), typed, with their defaults; every cell records all of them
@@ -190,6 +190,8 @@ def _training_job(cls, method: str, run: dict, train: dict, sid: dict, store: Pa
     if run["window"] is not None:  # a non-uniform cell needs a model of its own window
         task.update(window=run["window"], seed=run["seed"])
     cls.check_train_options(task)
+    check_options(f"a sweep's {method} training", TrainConfig.options(),
+                  {k: v for k, v in train.items() if k in TRAIN_FIELDS})
     config = {"method": method, "store": sid, "train": {k: train[k] for k in sorted(train) if k in TRAIN_FIELDS},
               "options": task}
     h = config_hash({**config, **stamp})

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Iterable
 
 from .. import __version__
 from ..errors import DwbenchError
+from ..outputs import write_output
 from ..provenance import git_hash
 from .jobs import is_done, metrics_path
 from .plan import RUN_DEFAULTS, Job, Plan
@@ -29,9 +29,7 @@ def write_index(plan: Plan, state: dict[str, dict], executor_name: str) -> Path:
              "cells": {c.hash: entry(c) for c in plan.cells},
              "trains": {h: entry(j) for h, j in plan.trains.items()}}
     path = plan.out / "sweep.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(index, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+    write_output(path, json.dumps(index, indent=2, default=str) + "\n", "the sweep index")
     return path
 
 
@@ -45,7 +43,7 @@ def _protocol_title(protocol: tuple) -> str:
     return ", ".join(f"{k} {v}" for k, v in protocol if v != RUN_DEFAULTS[k] or k == "interval")
 
 
-def default_tables(cells: list[Job]) -> list[tuple[str, str, list[Job]]]:
+def default_tables(cells: list[Job]) -> list[tuple[str, str, str, list[Job]]]:
     """Report tables of a plain sweep: (title, kind, metric, cells). Per-action MPJPE and P-MPJPE, one table per
     schedule/scoring protocol (interval, window, seed...; a row shows only method, input type and 2D source),
     plus the interval, non-uniform and ablation tables when the grid varies what they compare."""
@@ -115,5 +113,5 @@ def write_report(plan: Plan, tables: Iterable[tuple[str, str, str, list[Job]]], 
         md += ["## Notes", ""] + [f"- {n}" for n in [*notes, *plan.notes]] + [""]
     paths = [plan.out / "report.md", plan.out / "report.tex", plan.out / "report.csv"]
     for p, text in zip(paths, ["\n".join(md), "\n".join(tex), buf.getvalue()]):
-        p.write_text(text)
+        write_output(p, text, "the sweep report")  # whole or not at all: a full disk keeps the last report
     return paths, built

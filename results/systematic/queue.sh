@@ -2,7 +2,7 @@
 # The systematic-detector grid of results/systematic.md: store, trainings and S9 evaluations one after another;
 # each step resumes or is skipped when its output exists. Run from the repository root: bash results/systematic/queue.sh
 set -u
-cd "$(dirname "$0")/../.."
+cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 D=.venv/bin/dwbench
 [ -f runs/motion.h5 ] || $D prepare motion --motion-dir ../shared/data/h36m_motion --source gt --source synthetic:sb-like \
     --source synthetic:sb-systematic,share=0.25 --source synthetic:sb-systematic,share=0.5 --jobs 2 --quiet --out runs/motion.h5
@@ -46,6 +46,8 @@ baselines() {  # share interval (run folders under runs/sys/sS/)
   run_s9 "$s" "$R/dw_none_k$k" --method densewarper --option ablation=none --input sparse --interval "$k"
   run_s9 "$s" "$R/dw_fusion_k$k" --method densewarper --option ablation=fusion --input sparse --interval "$k"
 }
+# Sourced with QUEUE_FUNCTIONS_ONLY=1, the file defines the steps and runs none (to run a chosen few by hand).
+[ "${QUEUE_FUNCTIONS_ONLY:-0}" = 1 ] && return 0
 for s in 0.5 0.25; do
   R=runs/sys/s$s
   run_s9 $s $R/alg_full --method triangulate --option weighted=false --input full

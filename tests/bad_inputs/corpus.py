@@ -592,7 +592,7 @@ def case_prepare_bad_truncate(tmp, ctx):
 @case
 def case_prepare_negative_truncate(tmp, ctx):
     out = tmp / "s.h5"
-    return Case(_prepare_sample(out, "--truncate", "-2"), ("truncation",), out=out)
+    return Case(_prepare_sample(out, "--truncate", "-2"), ("--truncate", "is not a number > 0"), out=out)
 
 
 @case
@@ -612,7 +612,8 @@ def case_run_out_read_only(tmp, ctx):
 def case_run_out_disk_full(tmp, ctx):
     full = tmp / "full"
     cleanup = _mount(full, "size=16k")
-    return Case(_run(ctx.store, full / "run"), ("/full", "no space left"), out=full / "run", cleanup=cleanup)
+    return Case(_run(ctx.store, full / "run"), ("/full/run/predictions.h5", "no space left"), out=full / "run",
+                cleanup=cleanup, status=3)  # a fault of the machine: exit status 3 (dwbench.errors)
 
 
 # -- checkpoints ----------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ and spacing work.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -58,8 +59,8 @@ def read_calibration(path: str | Path) -> list[Camera]:
         K4 = np.array(c["intrinsic"]).reshape(4, 4)
         E = np.array(c["extrinsic"]).reshape(4, 4)
         try:
-            out.append(Camera(K=K4[:3, :3], R=E[:3, :3], t=E[:3, 3], image_size=tuple(int(v) for v in c["size"]),
-                              name=c["name"]))
+            size = cast("tuple[int, int]", tuple(int(v) for v in c["size"]))     # 2 numbers: checked above
+            out.append(Camera(K=K4[:3, :3], R=E[:3, :3], t=E[:3, 3], image_size=size, name=c["name"]))
         except DwbenchError as e:
             raise DwbenchError(e.message, path) from None
     return out

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ PLACEHOLDER = "image centre"
 MAX_FRAMES = 10_000_000
 
 
-def load_gt3d(path: str | Path) -> np.ndarray:
+def load_gt3d(path: str | os.PathLike) -> np.ndarray:
     """Ground truth (T, 17, 3) float32 mm, world frame, from an npy file (no pickles)."""
     path = Path(path)
     if not path.is_file():
@@ -126,7 +127,7 @@ def image_sequence(cameras, images: list, workdir: Path, *, fps: float = 50.0, g
                            f"frame t of every view", gt_path)
     src = image_source(views, Path(workdir))
     has_gt = gt3d is not None
-    gt = gt3d if has_gt else np.full((T, 17, 3), np.nan, np.float32)
+    gt = gt3d if gt3d is not None else np.full((T, 17, 3), np.nan, np.float32)
     return SequenceData(subject=str(subject), action=str(action), subaction=0, gt3d=gt, cameras=list(cameras),
                         fps=float(fps), sources={IMAGE_SOURCE: src}, split=split, has_gt3d=has_gt)
 
@@ -173,7 +174,7 @@ def custom_sequence(cameras, views: list[ViewDetections], *, fps: float = 50.0, 
         if not np.any(conf[v] > 0):
             raise DwbenchError("no keypoint with a confidence above 0 in this view", det.path)
     has_gt = gt3d is not None
-    gt = gt3d if has_gt else np.full((T, 17, 3), np.nan, np.float32)
+    gt = gt3d if gt3d is not None else np.full((T, 17, 3), np.nan, np.float32)
     src = make_source(kp, conf, kind="detections", timing=timing, placeholder=PLACEHOLDER,
                       files=[Path(v.path).name for v in views])
     # its heatmaps: one Gaussian per keypoint with peak = its confidence, so a view without a detection has empty
@@ -223,7 +224,7 @@ def prepare_custom(calibration: str | os.PathLike, keypoints: list[str | os.Path
         raise DwbenchError("--images has no timestamps: frame t of every view is one instant (--timing frame)")
     own = IMAGE_SOURCE if images else SOURCE
     cams = read_rig(calibration)
-    views = [] if images else [v for p in keypoints for v in read_detections(p, timing=timing, layout=layout)]
+    views = [] if images else [v for p in keypoints for v in read_detections(Path(p), timing=timing, layout=layout)]
     gt = load_gt3d(gt3d) if gt3d is not None else None
     extra = [s for s in (sources or []) if parse_source(s)[0] != own]
     if gt is None:
@@ -233,7 +234,7 @@ def prepare_custom(calibration: str | os.PathLike, keypoints: list[str | os.Path
         if crop_from == "gt":
             raise DwbenchError("--crop-from gt needs ground truth (--gt3d); without it crops come from the detections")
     crop_from = crop_from or ("gt" if gt is not None else "source")
-    labels = dict(fps=fps, gt3d=gt, subject=subject, action=action, split=split, gt_path=gt3d)
+    labels: dict[str, Any] = dict(fps=fps, gt3d=gt, subject=subject, action=action, split=split, gt_path=gt3d)
     config = {"command": "prepare custom", "fps": float(fps), "timing": timing, "t0_ms": t0_ms, "layout": layout,
               "subject": subject, "action": action, "split": split, "has_gt3d": gt is not None}
     gt_files = [Path(gt3d)] if gt3d is not None else []

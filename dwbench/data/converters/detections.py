@@ -18,6 +18,8 @@ from ...errors import DwbenchError
 from ..specs import skeleton
 
 DEFAULT_LAYOUT = "coco17"
+#: the keys a COCO results entry may give its frame by (``image_id``, else ``frame_id``, else ``frame``)
+FRAME_KEYS = ("image_id", "frame_id", "frame")
 
 
 @dataclass
@@ -49,7 +51,8 @@ def layout_names(layout: str, path) -> tuple[str, ...]:
                            f"coco17, h36m17, mpi_inf_3dhp17, ...)", path) from None
 
 
-def read_detections(path: str | Path, *, timing: str = "frame", layout: str | None = None) -> list[ViewDetections]:
+def read_detections(path: str | Path, *, timing: str = "frame", layout: str | None = None,
+                    allow_empty: bool = False) -> list[ViewDetections]:
     """The views of one keypoint file: a COCO or mmpose JSON file is one view, an npy (T, J, 3) one view and an
     npy (V, T, J, 3) V views.
 
@@ -58,6 +61,8 @@ def read_detections(path: str | Path, *, timing: str = "frame", layout: str | No
         timing: ``"frame"`` (keys are frame ids) or ``"timestamp"`` (keys are each frame's ``timestamp_ms``).
         layout: the joint layout of the channels; default: a COCO file's category ``keypoints`` names, else
             ``coco17``.
+        allow_empty: a JSON file without any detection (``[]``, no annotation, every ``instances`` empty) is
+            one view with N = 0 detections instead of a refusal.
     """
     path = Path(path)
     if not path.is_file():
@@ -74,15 +79,25 @@ def read_detections(path: str | Path, *, timing: str = "frame", layout: str | No
     except json.JSONDecodeError as e:
         raise DwbenchError(f"not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})", path) from None
     if isinstance(data, dict) and "annotations" in data:
-        return [_read_coco(path, data, timing, layout)]
+        return [_read_coco(path, data, timing, layout, allow_empty)]
+    if allow_empty and data == []:
+        return [_empty(path, layout_names(layout or DEFAULT_LAYOUT, path))]
     if isinstance(data, list) and data and all(isinstance(d, dict) for d in data):
         if all("instances" in d for d in data):
-            return [_read_mmpose(path, data, timing, layout)]
-        if all("image_id" in d for d in data):  # COCO results: annotations only, image_id is the frame
-            return [_read_coco(path, {"annotations": data}, timing, layout)]
+            return [_read_mmpose(path, data, timing, layout, allow_empty)]
+        if all(any(k in d for k in FRAME_KEYS) for d in data):  # COCO results: annotations only, the frame id
+            anns = [d if "image_id" in d else {**d, "image_id": next(d[k] for k in FRAME_KEYS if k in d)}
+                    for d in data]
+            return [_read_coco(path, {"annotations": anns}, timing, layout, allow_empty)]
     raise DwbenchError("not a known keypoint format: expected COCO JSON (images + annotations), COCO results (a "
-                       "list of annotations with image_id), mmpose inferencer JSON (a list of frames with "
+                       "list of annotations with image_id or frame), mmpose inferencer JSON (a list of frames with "
                        "instances) or npy (T, J, 3) / (V, T, J, 3)", path)
+
+
+def _empty(path: Path, names: tuple[str, ...]) -> ViewDetections:
+    """A view without any detection (N = 0)."""
+    J = len(names)
+    return ViewDetections(path, np.zeros(0), np.zeros((0, J, 2)), np.zeros((0, J)), names)
 
 
 def _read_npy(path: Path, layout: str | None) -> list[ViewDetections]:
@@ -125,7 +140,7 @@ def _frame_of_image(img: dict, path: Path) -> float:
     raise DwbenchError(f"an image has no frame_id, file_name with a frame number, or id: {img!r}"[:200], path)
 
 
-def _read_coco(path: Path, data: dict, timing: str, layout: str | None) -> ViewDetections:
+def _read_coco(path: Path, data: dict, timing: str, layout: str | None, allow_empty: bool = False) -> ViewDetections:
     anns = data.get("annotations")
     images = data.get("images")
     if not isinstance(anns, list) or (images is not None and not isinstance(images, list)):
@@ -172,6 +187,8 @@ def _read_coco(path: Path, data: dict, timing: str, layout: str | None) -> ViewD
         if img not in best or score > best[img][0]:  # several people: the highest score wins
             best[img] = (score, k)
     if not best:
+        if allow_empty:
+            return _empty(path, names)
         raise DwbenchError("no annotation with keypoints in the file", path)
     ids = sorted(best, key=lambda i: key_of[i])
     k = np.stack([best[i][1] for i in ids])
@@ -190,7 +207,8 @@ def _instance_score(inst: dict, scores: np.ndarray, where: str, path: Path) -> f
     return _number(s, f"{where}: bbox_score", path)
 
 
-def _read_mmpose(path: Path, frames: list, timing: str, layout: str | None) -> ViewDetections:
+def _read_mmpose(path: Path, frames: list, timing: str, layout: str | None,
+                 allow_empty: bool = False) -> ViewDetections:
     names = layout_names(layout or DEFAULT_LAYOUT, path)
     J = len(names)
     keys, kps, confs = [], [], []
@@ -232,6 +250,8 @@ def _read_mmpose(path: Path, frames: list, timing: str, layout: str | None) -> V
             kps.append(best[1])
             confs.append(np.clip(best[2], 0.0, 1.0))
     if not keys:
+        if allow_empty:
+            return _empty(path, names)
         raise DwbenchError("no instance with keypoints in the file", path)
     order = np.argsort(keys, kind="stable")
     return ViewDetections(path, np.asarray(keys)[order], np.stack(kps)[order], np.stack(confs)[order], names)

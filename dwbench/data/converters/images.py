@@ -29,6 +29,7 @@ class ViewFrames:
         import cv2
 
         self.path = Path(path)
+        self.files: list[Path] | None       # the images of a folder; None for a video
         if not self.path.exists():
             raise DwbenchError("image folder or video not found", self.path)
         if self.path.is_dir():

@@ -22,6 +22,7 @@ and 50 for TS5-TS6 [unconfirmed, formats.md C.6]; image size 2048x2048 (TS1-TS4)
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -153,9 +154,9 @@ def load_test_sequence(ts_dir: str | Path) -> list[SequenceData]:
     X_all = a3[:, 0][:, to17]
     uv_all = a2[:, 0][:, to17]
     seqs = []
-    for k, (s, e) in enumerate(_runs(valid)):
-        kp = uv_all[None, s:e].astype(np.float64)
-        seqs.append(SequenceData(subject=name, action="Test", subaction=k, gt3d=X_all[s:e].astype(np.float32),
+    for k, (s, end) in enumerate(_runs(valid)):
+        kp = uv_all[None, s:end].astype(np.float64)
+        seqs.append(SequenceData(subject=name, action="Test", subaction=k, gt3d=X_all[s:end].astype(np.float32),
                                  cameras=[cam], fps=TEST_FPS.get(name, 25.0), split="test",
                                  sources={"gt2d": make_source(kp, np.ones(kp.shape[:-1]), file=path.name,
                                                               first_frame=int(s))}))
@@ -170,7 +171,7 @@ def _test_dirs(root: Path) -> list[Path]:
     return []
 
 
-def load_mpi_inf_3dhp(root: str | Path, *, views=DEFAULT_VIEWS, test: bool = False,
+def load_mpi_inf_3dhp(root: str | os.PathLike, *, views=DEFAULT_VIEWS, test: bool = False,
                       subjects: list[str] | None = None) -> list[SequenceData]:
     """All training sequences ``<root>/S*/Seq*`` (or, with ``test``, the test set ``TS*``) of MPI-INF-3DHP.
 

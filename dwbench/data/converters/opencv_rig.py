@@ -10,6 +10,7 @@ says ``cm`` or ``m``).
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ MODELS = {"opencv": "opencv", "pinhole": "opencv", "rational": "opencv", "brown"
 _SPELLING = {s: f for f, names in FIELDS.items() for s in names}
 
 
-def read_rig(path: str | Path) -> list[Camera]:
+def read_rig(path: str | os.PathLike) -> list[Camera]:
     """The cameras of an OpenCV calibration file (``.yaml``/``.yml``/``.xml`` read with ``cv2.FileStorage``,
     ``.json`` with the same fields), in file order: world -> camera, t in mm, one distortion model for all (a rig
     of pinhole and Brown-Conrady cameras is stored as Brown-Conrady, zeros padded; fisheye cameras cannot share

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -80,7 +81,7 @@ def detect_layout(metadata: dict, path: str | Path, n_joints: int) -> str:
 
 
 def _canonical(actions: dict, path) -> dict[tuple[str, int], str]:
-    out = {}
+    out: dict[tuple[str, int], str] = {}
     for raw in actions:
         try:
             key = split_action(re.sub(r"\s+", " ", str(raw)))
@@ -92,7 +93,7 @@ def _canonical(actions: dict, path) -> dict[tuple[str, int], str]:
     return out
 
 
-def load_videopose3d(positions_3d: str | Path, positions_2d: list[str | Path] = (), *,
+def load_videopose3d(positions_3d: str | Path, positions_2d: Sequence[str | Path] = (), *,
                      subjects: list[str] | None = None) -> list[SequenceData]:
     """Sequences of a VideoPose3D ``data_3d_h36m.npz`` with the 2D files as sources.
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable
+from typing import Callable, Sequence
 
 import torch
 import torch.nn as nn
@@ -76,7 +76,7 @@ class _Concurrent(torch.autograd.Function):
         return (None, None, None) + (None,) * ctx.n_params
 
 
-def run_warpers(warpers: list[nn.Module], inputs: list[tuple[torch.Tensor, ...]]) -> list[torch.Tensor]:
+def run_warpers(warpers: Sequence[nn.Module], inputs: Sequence[tuple[torch.Tensor, ...]]) -> list[torch.Tensor]:
     """``[warpers[i](*inputs[i]) for i ...]``, on the CPU's cores side by side (module doc) where there are several
     Warpers, several torch threads and CPU tensors; one after another elsewhere (GPU, one thread)."""
     workers = min(torch.get_num_threads(), len(warpers))

@@ -85,8 +85,8 @@ def deform_conv2d_reference(x: torch.Tensor, offset: torch.Tensor, weight: torch
         grid = torch.stack([2 * px / max(W - 1, 1) - 1, 2 * py / max(H - 1, 1) - 1], dim=-1)
         s = F.grid_sample(xg, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
         cols.append(s.reshape(B, C, Ho, Wo))
-    cols = torch.stack(cols, dim=2)  # (B, C, kh*kw, Ho, Wo)
-    return torch.einsum("ock,bckhw->bohw", weight.reshape(weight.shape[0], C, kh * kw), cols)
+    taps = torch.stack(cols, dim=2)  # (B, C, kh*kw, Ho, Wo)
+    return torch.einsum("ock,bckhw->bohw", weight.reshape(weight.shape[0], C, kh * kw), taps)
 
 
 def sample_taps(x: torch.Tensor, offset: torch.Tensor, base: torch.Tensor) -> torch.Tensor:

@@ -15,8 +15,10 @@ pixel's bin. That binned line is the definition used by :func:`epipolar_max` (ev
 batch of groups, in one vectorised pass that also runs on a GPU), :func:`epipolar_max_per_pair` (one numpy fan
 per pair, the implementation it replaced) and the explicit per-pixel :func:`epipolar_max_reference`: the three
 agree bit for bit, because the vectorised pass repeats the same floating-point operations on the same values
-(tests/test_fusion.py). Against sampling each pixel's exact line the result differs only where the <= 0.25 px
-shift changes which pixel a sample rounds to (mean |diff| ~1e-3 on real heatmaps at 64x64). Crops change every
+(tests/test_fusion.py); so does the compiled CPU pass that :func:`epipolar_max` uses where it can
+(:mod:`.fusion_kernel`: the bins, line maxima and lookups in C, tests/test_fusion_kernel.py). Against sampling
+each pixel's exact line the result differs only where the <= 0.25 px shift changes which pixel a sample rounds to
+(mean |diff| ~1e-3 on real heatmaps at 64x64). Crops change every
 frame, so nothing is cached: the fans are rebuilt for every group (``benchmarks/fusion.py`` times the passes).
 
 Line sampling: a line is clipped to the heatmap rectangle ``[0, W-1] x [0, H-1]`` (pixel centres at integers);
@@ -31,7 +33,7 @@ columns and rows.
 from __future__ import annotations
 
 import functools
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -39,6 +41,7 @@ import torch
 from ...errors import DwbenchError
 from ...geometry.camera import Camera
 from ...geometry.epipolar import fundamental_from_cameras, fundamental_from_projections
+from . import fusion_kernel
 
 
 def heatmap_cameras(cams: Sequence[Camera], affines: np.ndarray, size: tuple[int, int]) -> list[Camera]:
@@ -154,7 +157,34 @@ def line_fan(cam_v: Camera, cam_u: Camera, H: int, W: int, step_px: float = 0.5)
     return bin_lines, k
 
 
-def line_fans(cams_v: Sequence[Camera], cams_u: Sequence[Camera], H: int, W: int, step_px: float = 0.5):
+def _bin_angles(psi: np.ndarray, dpsi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bins of P fans of line normal angles, as :func:`line_fan` computes them for one.
+
+    Args:
+        psi: (P, N) float64 normal angles (rad) of each fan's N pixel lines; dpsi: (P,) bin widths (rad).
+
+    Returns:
+        low (P,) the first bin's angle; k (P, N) int64 each line's bin; counts (P,) int64 bins per fan.
+    """
+    ref = np.median(psi, axis=1)[:, None]
+    # (psi - ref + pi/2) % pi - pi/2 + ref, the same roundings: the remainder returns its argument
+    # unchanged in [0, pi), so it only runs where a line angle wraps
+    a = psi - ref
+    a += np.pi / 2
+    wrap = (a < 0) | (a >= np.pi)
+    if wrap.any():
+        a[wrap] %= np.pi
+    a -= np.pi / 2
+    a += ref
+    low = a.min(1)
+    a -= low[:, None]
+    a /= dpsi[:, None]
+    k = np.rint(a, out=a).astype(np.int64)
+    return low, k, k.max(1) + 1
+
+
+def line_fans(cams_v: Sequence[Camera], cams_u: Sequence[Camera], H: int, W: int, step_px: float = 0.5,
+              compiled: bool = False):
     """:func:`line_fan` of ``P`` view pairs at once, bit for bit the same numbers.
 
     Every elementwise step runs once on all pairs stacked (numpy's elementwise functions give the same bits
@@ -166,6 +196,8 @@ def line_fans(cams_v: Sequence[Camera], cams_u: Sequence[Camera], H: int, W: int
         cams_v, cams_u: P heatmap cameras each: fan ``p`` holds the lines in ``cams_u[p]``'s heatmap of the
             pixels of ``cams_v[p]``.
         H, W: heatmap size (px); step_px: bin width (module doc).
+        compiled: bin the angles with the compiled pass (:mod:`.fusion_kernel`, which must be usable): the
+            same numbers.
 
     Returns:
         bin_lines (L, 3) float64: the P fans' bin lines one after another (heatmap px of view u);
@@ -175,7 +207,8 @@ def line_fans(cams_v: Sequence[Camera], cams_u: Sequence[Camera], H: int, W: int
     n_pairs = len(cams_v)
     if len(cams_u) != n_pairs:
         raise DwbenchError(f"line_fans: {n_pairs} cameras v but {len(cams_u)} cameras u")
-    proj = {id(c): c.P for c in (*cams_v, *cams_u)}                      # a group's views recur in many pairs
+    # a group's views recur in many pairs: each camera's projection once
+    proj = {i: c.P for i, c in {id(c): c for c in (*cams_v, *cams_u)}.items()}
     F = fundamental_from_projections(np.stack([proj[id(c)] for c in cams_v]),
                                      np.stack([proj[id(c)] for c in cams_u]))
     lines = np.matmul(_pixel_grid(H, W), F.transpose(0, 2, 1))          # (P, H*W, 3), l_u = F x_v
@@ -191,43 +224,39 @@ def line_fans(cams_v: Sequence[Camera], cams_u: Sequence[Camera], H: int, W: int
         psi = np.arctan2(lines[..., 1], lines[..., 0])
         if len(fi) < n_pairs:
             psi = psi[fi]
-        ref = np.median(psi, axis=1)[:, None]
-        # (psi - ref + pi/2) % pi - pi/2 + ref, the same roundings: the remainder returns its argument
-        # unchanged in [0, pi), so it only runs where a line angle wraps
-        a = psi - ref
-        a += np.pi / 2
-        wrap = (a < 0) | (a >= np.pi)
-        if wrap.any():
-            a[wrap] %= np.pi
-        a -= np.pi / 2
-        a += ref
         r_max = np.linalg.norm(corners[None] - ep[:, None], axis=2).max(1)
         dpsi = step_px / r_max
-        low = a.min(1)
-        a -= low[:, None]
-        a /= dpsi[:, None]
-        k = np.rint(a, out=a).astype(np.int64)
-        pixel_bin[fi] = k
-        counts = k.max(1) + 1
+        binned = fusion_kernel.bin_angles(psi, dpsi) if compiled else None
+        low, k, counts = binned if binned is not None else _bin_angles(psi, dpsi)
+        if len(fi) < n_pairs:
+            pixel_bin[fi] = k
+        else:
+            pixel_bin = k
         first = np.concatenate([[0], np.cumsum(counts)[:-1]])
         local = np.arange(counts.sum()) - np.repeat(first, counts)
         ang = np.repeat(low, counts) + np.repeat(dpsi, counts) * local
         n = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        lines_of = np.empty((len(ang), 3))
+        lines_of[:, :2] = n
         for j, p in enumerate(fi):
             nj = n[first[j]:first[j] + counts[j]]
-            fans[p] = np.concatenate([nj, -(nj @ ep[j])[:, None]], axis=1)
+            lines_of[first[j]:first[j] + counts[j], 2] = -(nj @ ep[j])
+            fans[p] = lines_of[first[j]:first[j] + counts[j]]
     for p in np.flatnonzero(~finite):
-        fans[p], pixel_bin[p] = line_fan(cams_v[p], cams_u[p], H, W, step_px)
-    return np.concatenate(fans), np.array([len(f) for f in fans], dtype=np.int64), pixel_bin
+        fans[p], pixel_bin[p] = line_fan(cams_v[int(p)], cams_u[int(p)], H, W, step_px)
+    bin_lines = lines_of if 0 < len(fi) == n_pairs else np.concatenate(fans)
+    return bin_lines, np.array([len(f) for f in fans], dtype=np.int64), pixel_bin
 
 
 def _check(h: torch.Tensor, cams) -> tuple[int, int, int, int, int]:
     """(B, V, J, H, W) of ``h``: (V, J, H, W) with V cameras, or (B, V, J, H, W) with B lists of V."""
     if h.dim() == 4 and len(cams) == h.shape[0] and all(isinstance(c, Camera) for c in cams):
-        return (1, *h.shape)
+        V, J, H, W = (int(n) for n in h.shape)
+        return 1, V, J, H, W
     if (h.dim() == 5 and len(cams) == h.shape[0]
             and all(not isinstance(c, Camera) and len(c) == h.shape[1] for c in cams)):
-        return tuple(h.shape)
+        B, V, J, H, W = (int(n) for n in h.shape)
+        return B, V, J, H, W
     raise DwbenchError(f"epipolar_max: h must be (V, J, H, W) with V cameras or (B, V, J, H, W) with B lists of "
                        f"V cameras, got h {tuple(h.shape)} for {len(cams)} camera(s)")
 
@@ -298,7 +327,7 @@ def _line_maxima(h: torch.Tensor, lines: np.ndarray, base: np.ndarray, n_samples
     N = M * (H * W + 1)
     dev = h.device
     ok, lo, hi, px, py, dx, dy = _clip_lines(lines, H, W)
-    f64 = dict(dtype=torch.float64, device=dev)
+    f64: dict[str, Any] = dict(dtype=torch.float64, device=dev)
     lo_t, w_t, px_t, py_t, dx_t, dy_t = (torch.as_tensor(v, **f64) for v in (lo, hi - lo, px, py, dx, dy))
     step = np.arange(n_samples) / max(n_samples - 1, 1)
     pairs = n_samples > 1 and (hi - lo).max(initial=0.0) / (n_samples - 1) < 0.99
@@ -328,13 +357,15 @@ def _line_maxima(h: torch.Tensor, lines: np.ndarray, base: np.ndarray, n_samples
 
 
 def epipolar_max(h: torch.Tensor, cams, n_samples: int | None = None, step_px: float = 0.5,
-                 groups_per_pass: int | None = None) -> torch.Tensor:
+                 groups_per_pass: int | None = None, compiled: bool = True) -> torch.Tensor:
     """Max of each other view's heatmap along every pixel's (binned) epipolar line, all pairs (and groups) at once.
 
     The fans of all ``V * (V-1)`` ordered pairs of a pass's groups are built in one batched numpy pass
     (:func:`line_fans`), their bin lines sampled in one float64 tensor, and every line maximum and pixel lookup
     is a gather on ``h``'s device (:func:`_line_maxima`): the same numbers as :func:`epipolar_max_per_pair` (and
-    :func:`epipolar_max_reference`), bit for bit.
+    :func:`epipolar_max_reference`), bit for bit. On the CPU, for float32 heatmaps without NaN, the bins, line
+    maxima and lookups are one compiled pass instead (:mod:`.fusion_kernel`, ~10x faster), the same numbers
+    again; where it cannot be built, a warning and this code.
 
     Args:
         h: (V, J, H, W) captured heatmaps, view ``u``'s in its own crop; or (B, V, J, H, W), B groups.
@@ -343,6 +374,7 @@ def epipolar_max(h: torch.Tensor, cams, n_samples: int | None = None, step_px: f
         n_samples: S samples per line (default ``2 * max(H, W)``); step_px: bin width (module doc).
         groups_per_pass: groups vectorised together (default 1 on the CPU, where one group's float64 sample
             positions, ~13 MB at 64x64, already outgrow the caches, so larger passes are slower; 64 elsewhere).
+        compiled: use the compiled pass where it can run (False: the numpy/torch code, for comparisons).
 
     Returns:
         E (V, V, J, H, W), or (B, V, V, J, H, W) for a batch: ``E[v, u](x)`` = max of ``h[u]`` on the bin line of
@@ -362,15 +394,24 @@ def epipolar_max(h: torch.Tensor, cams, n_samples: int | None = None, step_px: f
     pairs = [(v, u) for v in range(V) for u in range(V) if u != v]
     P = len(pairs)
     E = hb.new_empty(B, V * V, J, HW)
-    E[:, ::V + 1] = hb.reshape(B, V, J, HW)
+    compiled = compiled and S >= 1 and P > 0 and fusion_kernel.usable(h)
+    if not compiled:  # the compiled pass copies the diagonal itself, pass by pass
+        E[:, ::V + 1] = hb.reshape(B, V, J, HW)
     for g0 in range(0, B if P else 0, chunk):            # one view: nothing but the diagonal
         gs, n = groups[g0:g0 + chunk], min(chunk, B - g0)
         bin_lines, counts, pixel_bin = line_fans([g[v] for g in gs for v, _ in pairs],
-                                                 [g[u] for g in gs for _, u in pairs], H, W, step_px)
+                                                 [g[u] for g in gs for _, u in pairs], H, W, step_px, compiled)
         view_of_fan = np.tile([u for _, u in pairs], n) + np.repeat(np.arange(n) * V, P)
-        line_max = _line_maxima(hb[g0:g0 + n].reshape(n * V, J, H, W), bin_lines,
-                                np.repeat(view_of_fan * HW1, counts), S)                              # (J, L)
         first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        hn = hb[g0:g0 + n].reshape(n * V, J, H, W)
+        if compiled:  # the same maxima and lookup in one compiled pass; heatmaps with a NaN go on below
+            slots = (g0 + np.repeat(np.arange(n), P)) * V * V + np.tile([v * V + u for v, u in pairs], n)
+            diagonal = (np.arange(n * V), (g0 + np.arange(n * V) // V) * V * V + np.arange(n * V) % V * (V + 1))
+            if fusion_kernel.fuse_lines(E.view(B * V * V, J, HW), hn, bin_lines, np.repeat(view_of_fan, counts),
+                                        first, counts, pixel_bin, slots, S, diagonal):
+                continue
+            E[g0:g0 + n, ::V + 1] = hb[g0:g0 + n].reshape(n, V, J, HW)
+        line_max = _line_maxima(hn, bin_lines, np.repeat(view_of_fan * HW1, counts), S)               # (J, L)
         lookup = torch.as_tensor(pixel_bin + first[:, None], device=h.device)                       # (n*P, HW)
         for b in range(n):
             for p, (v, u) in enumerate(pairs):

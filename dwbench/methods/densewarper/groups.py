@@ -18,6 +18,7 @@ Two groupings of a schedule:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import torch
@@ -157,9 +158,9 @@ def decode_targets(refined: torch.Tensor, groups: list[Group], affines: np.ndarr
         hm = refined[b, :, g.targets]                                   # (M ranks, R, J, H, W)
         coords, peak = soft_argmax_windowed(hm)                          # (M, R, J, 2), (M, R, J)
         A = torch.from_numpy(affines[b]).to(coords.device, coords.dtype)[:, None]      # (M, 1, 2, 3)
-        uv = heatmap_to_image(coords, A.expand(-1, len(g.targets), -1, -1))
+        uv_b = heatmap_to_image(coords, A.expand(-1, len(g.targets), -1, -1))
         inv = np.argsort(g.views)                                       # rank of each view
-        uv_rows.append(uv[inv].detach().cpu().numpy())
+        uv_rows.append(uv_b[inv].detach().cpu().numpy())
         w_rows.append(peak[inv].detach().cpu().numpy())
         if seen is not None:
             s_rows.append(np.broadcast_to(seen[b].cpu().numpy()[inv][:, None], peak.shape))
@@ -193,5 +194,5 @@ def target_keypoints(seq, groups: list[Group], affines: np.ndarray, size: int,
             frames = g.frames if target == "target-frame" else np.full(M, g.frames[r])
             uv = project(seq.cameras[int(v)], gt[frames])                # (M slots, J, 2) image px
             out[b, r] = apply_affine(affines[b, r][None], uv)
-    inside = (out >= 0).all(-1) & (out <= size - 1).all(-1)
+    inside = cast(np.ndarray, (out >= 0).all(-1) & (out <= size - 1).all(-1))   # of a 5-D out: an array
     return out, inside.astype(np.float32)

@@ -14,7 +14,8 @@ The library is compiled with the system C compiler (``$CC``, default ``cc``) int
 ``$DWBENCH_KERNEL_CACHE`` (else ``$XDG_CACHE_HOME/dwbench/kernels``, else ``~/.cache/dwbench/kernels``; with no
 home folder, or a folder that cannot be written, a private temporary folder for the process, with a warning),
 named by a hash of the source, the compiler (its name and the first line of its ``--version``), the flags and the
-CPU: an upgraded or switched compiler builds its own library.
+CPU: an upgraded or switched compiler builds its own library. The same build and cache (:func:`_library`, given
+another source and flags) serve the compiled epipolar fusion (``fusion_kernel.py``: ``epipolar_fan-<key>.so``).
 A cached library is loaded only after its SHA-256 matches the one written beside it (``.so.sha256``) once the
 library was on the disk: a truncated, empty or altered file (an interrupted copy, a full disk, a cache shared over
 NFS) is rebuilt, never handed to ``dlopen`` (where a truncated library is a SIGBUS). Builds hold an exclusive
@@ -23,6 +24,12 @@ are kept in ``deform_warp-<key>.log`` and the first of them are quoted when a bu
 ``DWBENCH_KERNEL=off`` disables the kernel (the PyTorch code runs); :func:`status` says which is in use and why,
 and where it cannot be used without being disabled, one warning line per process says so on stderr. Nothing in
 here raises at the first forward: whatever stops the build or the load becomes that warning and the PyTorch path.
+
+The kernel is the operator ``torch.ops.dwbench.deform_warp`` (CPU), its backward ``dwbench::deform_warp_backward``
+(``torch.library.custom_op``, with ``register_autograd`` and fake kernels): ``torch.compile`` and meta tensors
+trace :func:`deform_warp` through it, and ``torch.library.opcheck`` checks the registration.
+The operators are registered on import whether or not the library can be built; they run only where
+:func:`usable` holds.
 """
 
 from __future__ import annotations
@@ -51,7 +58,7 @@ SOURCE = Path(__file__).with_name("deform_warp.c")
 FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-fno-math-errno", "-fPIC", "-shared", "-pthread")
 
 _I32, _F32 = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_float)
-_COMMON = [ctypes.c_int] * 7 + [_F32, _F32, _I32, _I32, _I32, _F32, _F32, _I32, _I32, _F32, _F32]  # _args
+_COMMON: list[type] = [ctypes.c_int] * 7 + [_F32, _F32, _I32, _I32, _I32, _F32, _F32, _I32, _I32, _F32, _F32]  # _args
 
 
 def _cpu_fingerprint() -> str:
@@ -76,10 +83,10 @@ def _compiler_id(cc: str) -> str:
     return lines[0].strip() if proc.returncode == 0 and lines else ""
 
 
-def _cache_key(source: bytes, cc: str, compiler_id: str) -> str:
+def _cache_key(source: bytes, cc: str, compiler_id: str, flags: tuple[str, ...] | None = None) -> str:
     """16 hex digits naming the library built from ``source`` by ``cc`` (answering ``compiler_id``) with
-    ``FLAGS`` for this CPU."""
-    what = "\0".join((cc, compiler_id, *FLAGS, _cpu_fingerprint())).encode()
+    ``flags`` (default ``FLAGS``) for this CPU."""
+    what = "\0".join((cc, compiler_id, *(FLAGS if flags is None else flags), _cpu_fingerprint())).encode()
     return hashlib.sha256(source + b"\0" + what).hexdigest()[:16]
 
 
@@ -159,14 +166,16 @@ def _build_lock(folder: Path):
 QUOTED_LINES = 3
 
 
-def _build(cc: str, lib_path: Path, log: Path, compiler_id: str = "") -> None:
-    """Compile ``SOURCE`` into ``lib_path`` and record its SHA-256 beside it, each renamed into place after it is
-    on the disk (library first, so a sidecar never vouches for a library that is not whole). Raises
-    ``RuntimeError`` (the compiler, its first ``QUOTED_LINES`` stderr lines from the first error on) when the
-    compiler fails; all its messages are in ``log``."""
+def _build(cc: str, lib_path: Path, log: Path, compiler_id: str = "", source: Path | None = None,
+           flags: tuple[str, ...] | None = None) -> None:
+    """Compile ``source`` (default ``SOURCE``) with ``flags`` (default ``FLAGS``) into ``lib_path`` and record its
+    SHA-256 beside it, each renamed into place after it is on the disk (library first, so a sidecar never vouches
+    for a library that is not whole). Raises ``RuntimeError`` (the compiler, its first ``QUOTED_LINES`` stderr
+    lines from the first error on) when the compiler fails; all its messages are in ``log``."""
+    source, flags = SOURCE if source is None else source, FLAGS if flags is None else flags
     with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
         out = Path(tmp) / lib_path.name
-        proc = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(out), "-lm"], capture_output=True, text=True,
+        proc = subprocess.run([cc, *flags, str(source), "-o", str(out), "-lm"], capture_output=True, text=True,
                               errors="replace", timeout=120)
         kept = False
         try:  # the compiler's warnings and errors, for whoever asks why the kernel is not used
@@ -192,12 +201,15 @@ def _build(cc: str, lib_path: Path, log: Path, compiler_id: str = "") -> None:
     fsync_path(lib_path.parent)
 
 
-def _library(cc: str) -> Path:
-    """The verified library for ``cc`` in the cache, built (or rebuilt, when it fails verification) first."""
+def _library(cc: str, source: Path | None = None, flags: tuple[str, ...] | None = None) -> Path:
+    """The verified library built from ``source`` (default ``SOURCE``) by ``cc`` with ``flags`` (default
+    ``FLAGS``) in the cache, built (or rebuilt, when it fails verification) first; named after the source
+    (``deform_warp-<key>.so``). Shared with the compiled epipolar fusion (``fusion_kernel.py``)."""
+    source, flags = SOURCE if source is None else source, FLAGS if flags is None else flags
     compiler_id = _compiler_id(cc)
-    key = _cache_key(SOURCE.read_bytes(), cc, compiler_id)
+    key = _cache_key(source.read_bytes(), cc, compiler_id, flags)
     folder = _cache_dir()
-    lib_path = folder / f"deform_warp-{key}.so"
+    lib_path = folder / f"{source.stem}-{key}.so"
     if _verified(lib_path):  # a read-only cache that holds the library is fine
         return lib_path
     if not _writable(folder):  # HOME=/ under a random uid, a read-only mount
@@ -205,7 +217,7 @@ def _library(cc: str) -> Path:
         lib_path = folder / lib_path.name
     with _build_lock(folder):
         if not _verified(lib_path):  # another process may have built it while this one waited
-            _build(cc, lib_path, folder / f"deform_warp-{key}.log", compiler_id)
+            _build(cc, lib_path, folder / f"{source.stem}-{key}.log", compiler_id, source, flags)
     if not _verified(lib_path):
         raise RuntimeError(f"the library built in {folder} does not match its checksum (is the cache folder "
                            f"shared and being written?)")
@@ -231,17 +243,21 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     try:
         return _open(_library(cc)), ""
     except Exception as e:  # the PyTorch path computes the same warp; the warning says why
-        if isinstance(e, FileNotFoundError) and e.filename == cc:
-            why = f"could not build {SOURCE.name}: no C compiler {cc!r}"
-        else:
-            detail = (str(e).splitlines() or [""])[0][:500]
-            if not isinstance(e, (OSError, RuntimeError, subprocess.SubprocessError)):
-                detail = f"{type(e).__name__}: {detail}"
-            # a failed build names the compiler itself
-            why = f"could not build or load {SOURCE.name}" + ("" if detail.startswith(cc) else f" with {cc!r}") + \
-                f": {detail}"
+        why = _why_not(e, cc, SOURCE)
     _warn_once(f"compiled warp unavailable ({why}); using the PyTorch path (4-5x slower training)")
     return None, why
+
+
+def _why_not(e: Exception, cc: str, source: Path) -> str:
+    """One line saying why building or loading ``source`` with ``cc`` failed with ``e``."""
+    if isinstance(e, FileNotFoundError) and e.filename == cc:
+        return f"could not build {source.name}: no C compiler {cc!r}"
+    detail = (str(e).splitlines() or [""])[0][:500]
+    if not isinstance(e, (OSError, RuntimeError, subprocess.SubprocessError)):
+        detail = f"{type(e).__name__}: {detail}"
+    # a failed build names the compiler itself
+    return f"could not build or load {source.name}" + ("" if detail.startswith(cc) else f" with {cc!r}") + \
+        f": {detail}"
 
 
 def status() -> str:
@@ -280,58 +296,104 @@ def upsample_tables(h: int, w: int, H: int, W: int) -> tuple[torch.Tensor, ...]:
     return (*pairs(h, H), *pairs(w, W))
 
 
-class _DeformWarp(torch.autograd.Function):
-    """out (B, J, H, W) = the Warper's warp of ``img`` by per-branch offsets (module doc); gradients for the
-    offsets and the deformable weights, none for ``img``."""
+# The kernel as two operators of the ``dwbench`` library, so that the dispatcher, ``torch.compile`` and meta
+# tensors see it as what it is: a CPU kernel with an output of known shape (the fake kernels) and a backward
+# (itself an operator: it reads the output gradient's nonzero pixels, which no tracer can see through). Their
+# arguments are those of deform_warp.c's entry points; :func:`deform_warp` pads the map and folds the branch
+# mean into the weights around them with ordinary (traceable) torch operations.
 
-    @staticmethod
-    def forward(ctx, img, offsets, weight, dilations, tables):
-        lib = _load()[0]
-        D, B, J, _, _, h, w = offsets.shape
-        H, W = img.shape[-2:]
-        img = F.pad(img, (PAD,) * 4).contiguous()                                  # zero border (deform_warp.c)
-        offsets = offsets.contiguous()
-        # the joint mixing (J_out, T) over the tap channels t = (d * J + ji) * 9 + k, the branch mean folded in
-        wm = (weight / D).permute(1, 0, 2, 3, 4).reshape(J, D * J * 9).contiguous()
-        dil = torch.tensor(dilations, dtype=torch.int32)
-        out = torch.empty(B, J, H, W, dtype=img.dtype)
-        if lib.dw_forward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(wm, _F32),
-                          _ptr(out, _F32), torch.get_num_threads()) != 0:
-            raise MemoryError(f"the compiled warp could not allocate its per-thread buffers ({B}x{J}x{H}x{W} maps)")
-        ctx.save_for_backward(img, offsets, wm, dil, *tables)
-        return out
+# the schemas spelled out: they do not depend on how a torch version reads the (postponed) annotations
+@torch.library.custom_op("dwbench::deform_warp", mutates_args=(), device_types="cpu",
+                         schema="(Tensor img, Tensor offsets, Tensor wm, int[] dilations, Tensor[] tables) -> Tensor")
+def _deform_warp_op(img: torch.Tensor, offsets: torch.Tensor, wm: torch.Tensor, dilations: list[int],
+                    tables: list[torch.Tensor]) -> torch.Tensor:
+    """(B, J, H, W) warped map of the zero-bordered ``img`` (B, J, H + 2 PAD, W + 2 PAD) by ``offsets``
+    (D, B, J, 9, 2, h, w) px, mixed over the tap channels by ``wm`` (J, D * J * 9) (:func:`deform_warp`)."""
+    lib = _kernel()
+    D, B, J, _, _, h, w = offsets.shape
+    H, W = img.shape[-2] - 2 * PAD, img.shape[-1] - 2 * PAD
+    img, offsets, wm = img.contiguous(), offsets.contiguous(), wm.contiguous()
+    tables = [t.contiguous() for t in tables]
+    dil = torch.tensor(dilations, dtype=torch.int32)
+    out = torch.empty(B, J, H, W, dtype=img.dtype)
+    if lib.dw_forward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(wm, _F32),
+                      _ptr(out, _F32), torch.get_num_threads()) != 0:
+        raise MemoryError(f"the compiled warp could not allocate its per-thread buffers ({B}x{J}x{H}x{W} maps)")
+    return out
 
-    @staticmethod
-    def backward(ctx, gout):
-        lib = _load()[0]
-        img, offsets, wm, dil, *tables = ctx.saved_tensors
-        D, B, J, _, _, h, w = offsets.shape
-        H, W = img.shape[-2] - 2 * PAD, img.shape[-1] - 2 * PAD
-        flat = gout.reshape(B, J, H * W)
-        active = flat.ne(0).any(1)                                                  # (B, H*W)
-        cnt = active.sum(1).to(torch.int32)
-        A = max(int(cnt.max()), 1)
-        # the active pixels first, row by row, and within a row every s-th column in turn (s = the upsampling
-        # factor): consecutive pixels then scatter into different pooled cells, which keeps the kernel's
-        # read-modify-writes from waiting on each other
-        s_up = max(W // w, 1)
-        c = -(-W // s_up)
-        x = torch.arange(W).repeat(H)
-        key = torch.arange(H).repeat_interleave(W) * (s_up * c) + (x % s_up) * c + x // s_up   # unique per pixel
-        act = torch.argsort(torch.where(active, key, key + H * s_up * c), dim=1)[:, :A]
-        g_act = flat.gather(2, act[:, None, :].expand(B, J, A))                     # (B, J, A); 0 past cnt[b]
-        G = torch.matmul(wm.T, g_act).contiguous()                                 # (B, T, A) per tap channel
-        S = torch.empty_like(G)
-        ay, ax = (act // W).to(torch.int32).contiguous(), (act % W).to(torch.int32).contiguous()
-        g_off = torch.empty_like(offsets)
-        if lib.dw_backward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(ay, _I32),
-                           _ptr(ax, _I32), _ptr(cnt, _I32), A, _ptr(G, _F32), _ptr(S, _F32), _ptr(g_off, _F32),
-                           torch.get_num_threads()) != 0:
-            raise MemoryError(f"the compiled warp's backward pass could not allocate its per-thread buffers "
-                              f"({A} active pixels)")
-        g_wm = torch.matmul(g_act, S.transpose(1, 2)).sum(0)                        # (J, T)
-        g_weight = g_wm.view(J, D, J, 3, 3).permute(1, 0, 2, 3, 4) / D              # (D, J_out, J_in, 3, 3)
-        return None, g_off, g_weight, None, None
+
+@_deform_warp_op.register_fake
+def _(img, offsets, wm, dilations, tables):
+    B, J = offsets.shape[1:3]
+    return img.new_empty(B, J, img.shape[-2] - 2 * PAD, img.shape[-1] - 2 * PAD)
+
+
+@torch.library.custom_op("dwbench::deform_warp_backward", mutates_args=(), device_types="cpu",
+                         schema="(Tensor gout, Tensor img, Tensor offsets, Tensor wm, int[] dilations, "
+                                "Tensor[] tables) -> (Tensor, Tensor)")
+def _deform_warp_backward_op(gout: torch.Tensor, img: torch.Tensor, offsets: torch.Tensor, wm: torch.Tensor,
+                             dilations: list[int], tables: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """The gradients (D, B, J, 9, 2, h, w) of the offsets and (J, D * J * 9) of ``wm`` of ``dwbench::deform_warp``
+    for the output gradient ``gout`` (B, J, H, W); the other arguments are the forward's."""
+    lib = _kernel()
+    D, B, J, _, _, h, w = offsets.shape
+    H, W = img.shape[-2] - 2 * PAD, img.shape[-1] - 2 * PAD
+    # detached: a ``wm`` that needs a gradient would send the matmul below down another path (a fold with
+    # copies: slower, and not the same rounding by contract)
+    img, offsets, wm = img.contiguous(), offsets.contiguous(), wm.detach().contiguous()
+    tables = [t.contiguous() for t in tables]
+    dil = torch.tensor(dilations, dtype=torch.int32)
+    flat = gout.reshape(B, J, H * W)
+    active = flat.ne(0).any(1)                                                  # (B, H*W)
+    cnt = active.sum(1).to(torch.int32)
+    A = max(int(cnt.max()), 1)
+    # the active pixels first, row by row, and within a row every s-th column in turn (s = the upsampling
+    # factor): consecutive pixels then scatter into different pooled cells, which keeps the kernel's
+    # read-modify-writes from waiting on each other
+    s_up = max(W // w, 1)
+    c = -(-W // s_up)
+    x = torch.arange(W).repeat(H)
+    key = torch.arange(H).repeat_interleave(W) * (s_up * c) + (x % s_up) * c + x // s_up   # unique per pixel
+    act = torch.argsort(torch.where(active, key, key + H * s_up * c), dim=1)[:, :A]
+    g_act = flat.gather(2, act[:, None, :].expand(B, J, A))                     # (B, J, A); 0 past cnt[b]
+    G = torch.matmul(wm.T, g_act).contiguous()                                 # (B, T, A) per tap channel
+    S = torch.empty_like(G)
+    ay, ax = (act // W).to(torch.int32).contiguous(), (act % W).to(torch.int32).contiguous()
+    g_off = torch.empty_like(offsets)
+    if lib.dw_backward(B, J, H, W, h, w, D, *_args(img, offsets, dil, tables), _ptr(ay, _I32),
+                       _ptr(ax, _I32), _ptr(cnt, _I32), A, _ptr(G, _F32), _ptr(S, _F32), _ptr(g_off, _F32),
+                       torch.get_num_threads()) != 0:
+        raise MemoryError(f"the compiled warp's backward pass could not allocate its per-thread buffers "
+                          f"({A} active pixels)")
+    return g_off, torch.matmul(g_act, S.transpose(1, 2)).sum(0)                 # (J, T)
+
+
+@_deform_warp_backward_op.register_fake
+def _(gout, img, offsets, wm, dilations, tables):
+    return offsets.new_empty(offsets.shape), wm.new_empty(wm.shape)
+
+
+def _setup_context(ctx, inputs, output):
+    img, offsets, wm, dilations, tables = inputs
+    ctx.dilations = dilations
+    ctx.save_for_backward(img, offsets, wm, *tables)
+
+
+def _backward(ctx, gout):
+    img, offsets, wm, *tables = ctx.saved_tensors
+    g_off, g_wm = _deform_warp_backward_op(gout, img, offsets, wm, ctx.dilations, tables)
+    return None, g_off, g_wm, None, [None] * len(tables)
+
+
+_deform_warp_op.register_autograd(_backward, setup_context=_setup_context)
+
+
+def _kernel() -> ctypes.CDLL:
+    """The loaded library; the operators run only where :func:`usable` holds (else the PyTorch path)."""
+    lib = _load()[0]
+    if lib is None:
+        raise RuntimeError(f"the compiled warp is not available here ({_load()[1]}): use the PyTorch path")
+    return lib
 
 
 def _args(img, offsets, dil, tables):
@@ -344,7 +406,8 @@ def _args(img, offsets, dil, tables):
 
 def deform_warp(img: torch.Tensor, offsets: torch.Tensor, weight: torch.Tensor, dilations: tuple[int, ...],
                 tables: tuple[torch.Tensor, ...]) -> torch.Tensor:
-    """The Warper's warp with the compiled kernel (:func:`usable` must hold for ``img``).
+    """The Warper's warp with the compiled kernel, ``dwbench::deform_warp`` (:func:`usable` must hold for
+    ``img``); differentiable in ``offsets`` and ``weight``, traceable by ``torch.compile``.
 
     Args:
         img: (B, J, H, W) the map the taps read (no gradient).
@@ -357,4 +420,8 @@ def deform_warp(img: torch.Tensor, offsets: torch.Tensor, weight: torch.Tensor, 
     Returns:
         (B, J, H, W) warped map.
     """
-    return _DeformWarp.apply(img, offsets, weight, tuple(int(d) for d in dilations), tables)
+    D, _, J = offsets.shape[:3]
+    padded = F.pad(img, (PAD,) * 4).contiguous()                               # zero border (deform_warp.c)
+    # the joint mixing (J_out, T) over the tap channels t = (d * J + ji) * 9 + k, the branch mean folded in
+    wm = (weight / D).permute(1, 0, 2, 3, 4).reshape(J, D * J * 9).contiguous()
+    return _deform_warp_op(padded, offsets, wm, [int(d) for d in dilations], list(tables))

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -54,8 +54,8 @@ METHOD = "densewarper"
 #: group whatever the interval) is not resumed
 VALIDATION_RULE = "time-share"
 # The CPU default architecture (chosen by measurement: benchmarks/warper.py, README "DenseWarper on CPU").
-CPU_ARCH = {"channels": 16, "blocks": 2, "offset_stride": 4}
-OFFICIAL_ARCH = {"channels": 128, "blocks": 20, "offset_stride": 1}
+CPU_ARCH: dict[str, Any] = {"channels": 16, "blocks": 2, "offset_stride": 4}
+OFFICIAL_ARCH: dict[str, Any] = {"channels": 128, "blocks": 20, "offset_stride": 1}
 
 
 def _fusion_of(model: DenseWarperModel) -> str:
@@ -79,9 +79,7 @@ def load_densewarper(checkpoint, schedule=None) -> tuple[DenseWarperModel, dict]
     blob = load_model_file(checkpoint, METHOD)
     if schedule is not None:
         check_compatible(blob["config"], schedule_key(schedule), Path(checkpoint))
-    # checkpoints written before the warp_input option warped the own heatmap
-    arch = {"warp_input": "own", **blob["config"]["arch"]}
-    model = DenseWarperModel(**arch)
+    model = DenseWarperModel(**blob["config"]["arch"])  # an older file's arch is completed by its migration
     try:
         model.load_state_dict(blob["state_dict"])
     except RuntimeError as e:
@@ -112,13 +110,8 @@ class DenseWarper(Method):
         "weighted": Option(False, "weight the DLT by heatmap peaks (default off, like the official code)"),
         "batch": Option(8, "groups per forward", minimum=1),
     }
+    train_inputs = ("sparse",)
     TRAIN_OPTIONS = {
-        "source": Option("gt", "2D source whose heatmaps are used"),
-        "input": Option("sparse", "input regime (only sparse)"),
-        "interval": Option(1, "frames between capture slots", minimum=1),
-        "window": Option(None, "non-uniform schedule: captures land at random in windows of this many frames",
-                         type=int, minimum=2),
-        "seed": Option(0, "seed of a non-uniform schedule", minimum=0),
         "arch": Option("cpu", "Warper size: cpu (16 ch, 2 blocks, offsets at 1/4) or official (128 ch, 20 blocks)",
                        choices=("cpu", "official")),
         "channels": Option(None, "override the architecture's channels", type=int, minimum=1),
@@ -139,10 +132,10 @@ class DenseWarper(Method):
         "cache_mb": Option(4096.0, "memory for cached training/validation inputs (MB; results unchanged)",
                            minimum=0),
     }
-    train_defaults: dict[str, Any] = {"epochs": 3, "batch_size": 4, "lr": 1e-3, "lr_milestones": [2],
-                                      "lr_gamma": 0.2, "checkpoint_every": 25}
+    train_defaults: ClassVar[dict[str, Any]] = {"epochs": 3, "batch_size": 4, "lr": 1e-3, "lr_milestones": [2],
+                                                "lr_gamma": 0.2, "checkpoint_every": 25}
 
-    def __init__(self, **options):
+    def __init__(self, **options: Any) -> None:
         ablation = options.get("ablation") or "full"
         if ablation != "full" and options.get("checkpoint") is None:
             options = {**options, "checkpoint": ""}  # no learned part is used: nothing to load
@@ -337,7 +330,7 @@ class DenseWarperTask:
 
     method = METHOD
     #: the model, the batches and the loss can live on any of these (the fusion is computed on the CPU)
-    devices = ("cpu", "cuda", "mps")
+    devices: tuple[str, ...] = ("cpu", "cuda", "mps")
 
     def __init__(self, store, *, source: str = "gt", input: str = "sparse", interval=1, window=None, seed=0,
                  arch: str = "cpu", channels=None, blocks=None, offset_stride=None, fusion: str = "paper",
@@ -348,7 +341,7 @@ class DenseWarperTask:
 
         # the declared options are the one check and coercion (types, choices, ranges, defaults); a task built from
         # Python gets it too
-        o = check_options(f"{METHOD} training", DenseWarper.TRAIN_OPTIONS, {
+        o = check_options(f"{METHOD} training", DenseWarper.train_option_spec(), {
             "source": source, "input": input, "interval": interval, "window": window, "seed": seed, "arch": arch,
             "channels": channels, "blocks": blocks, "offset_stride": offset_stride, "fusion": fusion, "lam": lam,
             "warp_input": warp_input, "group_stride": group_stride, "val_stride": val_stride, "loss": loss,
@@ -447,6 +440,9 @@ class DenseWarperTask:
         h, fused, kp, w = batch
         refined = model(h, fused)
         M = h.shape[1]
+        # a rank whose capture did not see a joint (an empty map) is left out of that joint's DLT at inference
+        # (decode_targets), so its warped maps of that joint are not supervised either
+        w = w * seen_joints(h)[:, :, None, :].to(w.dtype)
         off = ~torch.eye(M, dtype=torch.bool, device=h.device)           # only warped (view, frame) entries
         coords, _ = soft_argmax_windowed(refined[:, off])
         return self._loss(coords, kp[:, off], w[:, off])

@@ -7,13 +7,15 @@ in the official code: 12 for M = 4; the official code builds 16 and leaves 4 unu
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 import torch.nn as nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from ...errors import DwbenchError
 from .concurrent import run_warpers
-from .warper import DILATIONS, Warper, WarperReference, WarperStrided
+from .warper import DILATIONS, Warper, WarperParams, WarperReference, WarperStrided
 
 FUSIONS = ("paper", "official")
 #: implementations of one Warper (same parameters, same output to float rounding)
@@ -67,7 +69,7 @@ class DenseWarperModel(nn.Module):
 
     def config(self) -> dict:
         """Architecture as keyword arguments of the constructor (goes into model.pt)."""
-        w = self.warpers[0].config()
+        w = cast(WarperParams, self.warpers[0]).config()
         return {"n_views": self.n_views, "n_joints": self.n_joints, "heatmap_size": self.heatmap_size,
                 "channels": w["channels"], "blocks": w["blocks"], "dilations": tuple(w["dilations"]),
                 "offset_stride": w["offset_stride"], "lam": self.lam, "fusion": self.fusion,
@@ -144,7 +146,7 @@ def flops_per_group(model: DenseWarperModel) -> int:
     # counted on this thread, through the PyTorch code: the compiled kernel's joint mixing is the same matmul
     model.run_concurrently = False
     for w in model.warpers:
-        w.use_kernel = False
+        w.use_kernel = False  # type: ignore[assignment]  # Module.__setattr__ takes any value, typed Tensor | Module
     try:
         with torch.no_grad(), FlopCounterMode(display=False) as counter:
             model(h, fused)

@@ -32,6 +32,7 @@ import json
 import os
 import re
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -116,7 +117,7 @@ def convert_state_dict(obj, path: str | os.PathLike | None = None) -> tuple[dict
             (MPI-INF-3DHP) checkpoint, or a file that is no state dict.
     """
     sd = _unwrap(obj, path)
-    warps: dict[int, dict[str, object]] = {}
+    warps: dict[int, dict[str, Any]] = {}
     for k, v in sd.items():
         m = _WARP_KEY.fullmatch(k)
         if m:
@@ -203,6 +204,7 @@ def import_official(source: str | os.PathLike, out: str | os.PathLike) -> dict:
     from ...provenance import file_hash, provenance
     from ...train import _atomic_save, _plain, load_data
     from ...train_config import FINAL
+    from ...versions import stamped
     from .method import METHOD
     from .model import DenseWarperModel
 
@@ -228,9 +230,9 @@ def import_official(source: str | os.PathLike, out: str | os.PathLike) -> dict:
                            "heatmap_channels": info["heatmap_channels"], "channel_of_joint": list(UNION_OF_H36M17),
                            "warpers": f"warp.0..warp.{N_USED - 1}", "ignored_tensors": info["ignored"]}}
     prov = provenance(config={"task": config, "imported_from": REPO}, seed=None, inputs=[src])
-    record = {"method": METHOD, "config": config, "train_config": None, "state_dict": state, "log": [],
-              "provenance": prov, "train_seconds_this_session": None, "train_seconds": None, "timing": [],
-              "extended": []}
+    record = stamped("checkpoint", {
+        "method": METHOD, "config": config, "train_config": None, "state_dict": state, "log": [], "provenance": prov,
+        "train_seconds_this_session": None, "train_seconds": None, "timing": [], "extended": []})
     created = not dst.exists()
     try:
         dst.mkdir(parents=True, exist_ok=True)

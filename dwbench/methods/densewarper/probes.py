@@ -24,6 +24,7 @@ import torch
 
 import time
 from pathlib import Path
+from typing import Any
 
 from ...data.heatmaps import render_heatmaps, soft_argmax_windowed, to_float16
 from ...errors import DwbenchError
@@ -34,7 +35,7 @@ from .method import DenseWarperTask
 
 SB = "synthetic:sb-like"
 #: the wider model of the overfitting probe: does capacity bind?
-WIDE = {"channels": 32, "blocks": 4, "offset_stride": 2}
+WIDE: dict[str, Any] = {"channels": 32, "blocks": 4, "offset_stride": 2}
 
 
 def mode_shift_targets(n_views: int, magnitude_px: float) -> np.ndarray:
@@ -167,7 +168,11 @@ def evaluate(task: DenseWarperTask, model, items: list[tuple[str, Group]], *, ab
     if ablation is not None:
         model.ablation = ablation
     model.eval()
-    coords, own, tgt, wts, errs = [], [], [], [], []
+    coord_rows: list[np.ndarray] = []
+    own_rows: list[np.ndarray] = []
+    tgt_rows: list[np.ndarray] = []
+    wt_rows: list[np.ndarray] = []
+    errs: list[np.ndarray] = []
     try:
         with torch.no_grad():
             for i in range(0, len(items), batch):
@@ -178,17 +183,17 @@ def evaluate(task: DenseWarperTask, model, items: list[tuple[str, Group]], *, ab
                     inp = group_inputs(seq, task.source, groups, task.arch["fusion"], task.arch["lam"])
                     refined = model(inp.h, inp.fused)
                     c, _ = soft_argmax_windowed(refined)
-                    coords.append(c.numpy())
-                    for target, out in (("own-frame", own), ("target-frame", tgt)):
+                    coord_rows.append(c.numpy())
+                    for target, out in (("own-frame", own_rows), ("target-frame", tgt_rows)):
                         kp, w = target_keypoints(seq, groups, inp.affines, task.size, target)
                         out.append(kp)
-                    wts.append(w)
+                    wt_rows.append(w)
                     pred = decode_targets(refined, groups, inp.affines, seq.cameras)
                     errs.append(mpjpe_root_relative(pred, seq.gt3d[output_frames_of(groups)],
                                                     root=task.store.root_joint))
     finally:
         model.ablation = saved
-    coords, own, tgt, wts = (np.concatenate(a) for a in (coords, own, tgt, wts))
+    coords, own, tgt, wts = (np.concatenate(a) for a in (coord_rows, own_rows, tgt_rows, wt_rows))
     M = coords.shape[1]
     off = ~np.eye(M, dtype=bool)
     d = np.linalg.norm(coords - tgt, axis=-1)[:, off]
@@ -209,7 +214,7 @@ def learned_mode_shifts(trained: dict, untrained: dict, planted: np.ndarray) -> 
     delta = trained["coords"] - untrained["coords"]                          # (N, M, M, J, 2)
     w = trained["weights"][..., None]
     M = delta.shape[1]
-    modes = {}
+    modes: dict[str, dict[str, Any]] = {}
     for v in range(M):
         for n in range(M):
             if v == n:
@@ -232,7 +237,7 @@ def fit(task: ProbeTask, out: Path, steps: int, lr: float, batch_size: int = 4, 
     """Train ``task`` for ``steps`` steps with the one training loop; returns (model, training log rows)."""
     cfg = TrainConfig(epochs=10 ** 6, batch_size=batch_size, lr=lr, max_steps=steps, checkpoint_every=10 ** 6,
                       seed=seed)
-    record = train(task, out, cfg, quiet=True)
+    record = train(task, out, cfg, quiet=True)  # type: ignore[arg-type]  # loss takes its own model type
     model = task.build_model()
     model.load_state_dict(record["state_dict"])
     return model.eval(), record["log"]
@@ -261,9 +266,9 @@ def probe_overfit(store: Path, work: Path, steps: int, n_groups: int = 8, lr: fl
     """The overfitting probe: ``n_groups`` training groups of ``synthetic:sb-like`` at interval 6 (target-frame
     loss), every step on all of them, for the CPU model and a wider one (32 channels, 4 blocks, offset stride 2);
     the training loss's first, last and lowest values."""
-    out = {"steps": steps, "lr": lr, "groups": n_groups, "models": {}}
+    out: dict[str, Any] = {"steps": steps, "lr": lr, "groups": n_groups, "models": {}}
     for name in models:
-        arch = WIDE if name == "wide" else {}
+        arch: dict[str, Any] = WIDE if name == "wide" else {}
         task = ProbeTask(store, source=SB, interval=6, n_items=n_groups, cache_mb=2048, **arch)
         t0 = time.perf_counter()
         # batch = the whole set, so every step sees every group: the loss is the training-set loss

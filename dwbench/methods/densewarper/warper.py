@@ -31,6 +31,8 @@ longer stays in cache (benchmarks/train_step.py).
 
 from __future__ import annotations
 
+from typing import Any, Sequence, cast
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -86,8 +88,9 @@ class WarperParams(nn.Module):
                                         for i in range(blocks)])
         s = self.offset_stride
         self.offset_dilations = tuple(max(1, round(d / s)) for d in self.dilations)
-        self.offset_convs = nn.ModuleList(nn.Conv2d(channels, 18 * n_joints, 3, padding=d, dilation=d, bias=False)
-                                          for d in self.offset_dilations)
+        # a ModuleList (registered, saved); typed as the Conv2d it holds, which mypy sees as plain Modules
+        self.offset_convs = cast("Sequence[nn.Conv2d]", nn.ModuleList(
+            nn.Conv2d(channels, 18 * n_joints, 3, padding=d, dilation=d, bias=False) for d in self.offset_dilations))
         for conv in self.offset_convs:
             nn.init.zeros_(conv.weight)
         w = torch.zeros(len(self.dilations), n_joints, n_joints, 3, 3)
@@ -110,7 +113,7 @@ class WarperParams(nn.Module):
             f = F.avg_pool2d(f, self.offset_stride, ceil_mode=True)
         return f
 
-    def upsample(self, o: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    def upsample(self, o: torch.Tensor, size: tuple[int, ...]) -> torch.Tensor:
         """Offsets from the pooled map to heatmap resolution (identity when s = 1)."""
         if self.offset_stride == 1:
             return o
@@ -153,7 +156,7 @@ class Warper(WarperParams):
     #: warp with the compiled kernel where it can (False: always the PyTorch code, e.g. to compare the two)
     use_kernel = True
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._base_cache: dict = {}
         self._up_cache: dict = {}
@@ -227,6 +230,7 @@ class Warper(WarperParams):
             # twice in its backward)
             y = torch.bmm((wd / D).reshape(1, J, J * 9).expand(B, -1, -1), smp.view(B, J * 9, H * W))
             out = y if out is None else out + y
+        assert out is not None      # one branch per dilation, and there is at least one
         return out.view(B, J, H, W)
 
     def warp_kernel(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -261,7 +265,7 @@ class WarperStrided(WarperParams):
     branch for all joints and taps, then one (J, 9J) matmul per branch).
     """
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._base_cache: dict = {}
         self._up_cache: dict = {}
@@ -313,4 +317,5 @@ class WarperStrided(WarperParams):
                                 align_corners=True)  # (B*J, 1, 9*H, W) = (B, J_in*9, H*W)
             y = w.reshape(J, J * 9) @ smp.view(B, J * 9, H * W)
             out = y if out is None else out + y
+        assert out is not None      # one branch per dilation, and there is at least one
         return out.view(B, J, H, W)
