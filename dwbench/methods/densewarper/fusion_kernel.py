@@ -48,7 +48,6 @@ def _open(lib_path: Path) -> ctypes.CDLL:
     return lib
 
 
-@functools.lru_cache(maxsize=None)
 def _lib() -> ctypes.CDLL:
     """The loaded library; callers have checked :func:`usable` (a RuntimeError says why not otherwise)."""
     lib, why = _load()
@@ -57,6 +56,7 @@ def _lib() -> ctypes.CDLL:
     return lib
 
 
+@functools.lru_cache(maxsize=None)
 def _load() -> tuple[ctypes.CDLL | None, str]:
     """(library, "") or (None, why not); the first call of a process that cannot use the library, unless
     ``DWBENCH_KERNEL=off`` asked for that, warns in one line on stderr. Never raises."""
