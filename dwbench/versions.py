@@ -50,8 +50,9 @@ class Kind:
 
 
 def _checkpoint_0_to_1(ck: dict) -> dict:
-    """Checkpoints and ``model.pt`` files without a version (version 0). What they may lack gets the value that
-    reproduces how they were trained:
+    """Checkpoints and ``model.pt`` files without a version (version 0) -> version 1.
+
+    What they may lack gets the value that reproduces how they were trained:
 
     - ``train_config.val_every``: absent when None (unset, or no such option yet): None, validation at the end of
       each epoch only;
@@ -76,10 +77,11 @@ def _checkpoint_0_to_1(ck: dict) -> dict:
 
 
 def _metrics_0_to_1(m: dict) -> dict:
-    """A metrics.json without a version: the version came with its JSON Schema and no field changed with it, so
-    only the version is added. (Fields added within version 1, such as ``source_profile``,
-    ``device``, ``excluded``, ``no_gt3d`` or ``train_dir``, may be absent from a version-1 file as well: the
-    report reads each of them as "not recorded".)"""
+    """A metrics.json without a version -> version 1.
+
+    The version came with its JSON Schema and no field changed with it, so only the version is added. (Fields
+    added within version 1, such as ``source_profile``, ``device``, ``excluded``, ``no_gt3d`` or ``train_dir``,
+    may be absent from a version-1 file as well: the report reads each of them as "not recorded".)"""
     return dict(m)
 
 

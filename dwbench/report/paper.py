@@ -27,6 +27,7 @@ def paper_method(label: str) -> str | None:
 
 
 def paper_entries(table: str, dataset: str | None, metric: str | None) -> list[dict]:
+    """The paper's result entries of ``table`` for the dataset family of ``dataset`` (and ``metric``, if given)."""
     family = "3dhp" if str(dataset).lower() in ("3dhp", "mpi-inf-3dhp", "mpii3dhp") else "h36m"
     return [e for e in paper_results()["results"]
             if e["table"] in ((table,) if table != "main" else ("main", "3dhp"))
@@ -51,5 +52,6 @@ def main_protocol(run: Run) -> bool:
 
 
 def paper_meta(e: dict) -> dict:
+    """A paper entry's row metadata (method marked ``(paper)``, input type, ablation, interval, window)."""
     return {"method": f"{e['method']} (paper)", "input_type": e.get("input_type", MISSING),
             "ablation": e.get("ablation"), "interval": e.get("interval"), "window": e.get("window")}

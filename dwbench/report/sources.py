@@ -42,5 +42,6 @@ def paper_source_of(source: str) -> str:
 
 
 def source_order(sources: list[str]) -> list[str]:
+    """The order of a report's sections: GT, CPN, SimpleBaseline, then the others as they first appear."""
     first = [s for s in ("gt", "cpn", "sb") if s in sources]
     return first + [s for s in dict.fromkeys(sources) if s not in first]

@@ -83,6 +83,8 @@ class Row:
 
 @dataclass
 class Section:
+    """The rows of one 2D source, under its title."""
+
     title: str
     source: str | None
     rows: list[Row]
@@ -90,6 +92,8 @@ class Section:
 
 @dataclass
 class Table:
+    """A format-free table: its kind, metric, caption, columns and one section per 2D source."""
+
     kind: str
     metric: str
     caption: str

@@ -85,6 +85,7 @@ class RayExecutor:
 
 
 def make_executor(name: str, capacity: int, address: str | None = None):
+    """The executor ``name`` (``local`` or ``ray``) running at most ``capacity`` CPUs of jobs at once."""
     if name == "local":
         if address:
             raise DwbenchError("--address applies to --executor ray only")

@@ -27,6 +27,7 @@ from .plan import FAILED, LOG, Job
 
 
 def metrics_path(job: Job) -> Path:
+    """Where a run job writes its ``metrics.json``."""
     return job.dir / "run" / "metrics.json"
 
 
@@ -43,6 +44,7 @@ def is_done(job: Job) -> bool:
 
 
 def is_failed(job: Job) -> bool:
+    """Whether the job left a FAILED marker (a failure of the job, not of the machine)."""
     return (job.dir / FAILED).exists()
 
 

@@ -32,10 +32,12 @@ SOURCE_ATTRS = ("heatmap_mode", "heatmap_size", "crop_size", "heatmap_truncate",
 
 
 def json_text(value) -> str:
+    """``value`` as the JSON text a string attribute holds (keys sorted, anything else as its str)."""
     return json.dumps(value, sort_keys=True, default=str)
 
 
 def as_str(value) -> str:
+    """A string attribute as str (h5py gives bytes for some)."""
     return value.decode() if isinstance(value, bytes) else str(value)
 
 

@@ -55,6 +55,7 @@ def heatmap_cameras(cams: Sequence[Camera], affines: np.ndarray, size: tuple[int
 
 
 def default_samples(H: int, W: int) -> int:
+    """Samples along each epipolar line of an H x W map: twice its longer side."""
     return 2 * max(H, W)
 
 
