@@ -30,14 +30,16 @@ train_dw() {  # interval recipe out
   [ -f "$out/model.pt" ] && return 0
   log "train $out"
   $D train --method densewarper --store $ST --source $S --input sparse --interval "$k" $extra \
-      --batch-size 4 --option group_stride=5 --option max_val_sequences=30 --quiet --out "$out" >> runs/queue_bp.log 2>&1
+      --batch-size 4 --option group_stride=5 --option max_val_sequences=30 --quiet --out "$out" >> runs/queue_bp.log 2>&1 \
+      || { log "stopped at $out (rerun this script to resume)"; exit 1; }
   log "done $out"
 }
 run_s9() {  # out args...
   local out=$1; shift
   [ -f "$out/metrics.json" ] && return 0
   log "run $out"
-  $D run --store $ST --source $S --eval-stride 1 "$@" --quiet --out "$out" >> runs/queue_bp.log 2>&1
+  $D run --store $ST --source $S --eval-stride 1 "$@" --quiet --out "$out" >> runs/queue_bp.log 2>&1 \
+      || { log "stopped at $out (rerun this script to resume)"; exit 1; }
   log "done $out"
 }
 train_ada() {  # input-args out
@@ -45,7 +47,8 @@ train_ada() {  # input-args out
   [ -f "$out/model.pt" ] && return 0
   log "train $out"
   $D train --method adafuse --store $ST --source $S $1 --option loss=smooth2d --epochs 100 \
-      --option val_frames=256 --val-every 50 --max-steps 300 --quiet --out "$out" >> runs/queue_bp.log 2>&1
+      --option val_frames=256 --val-every 50 --max-steps 300 --quiet --out "$out" >> runs/queue_bp.log 2>&1 \
+      || { log "stopped at $out (rerun this script to resume)"; exit 1; }
   log "done $out"
 }
 baselines() {  # interval

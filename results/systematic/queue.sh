@@ -19,7 +19,8 @@ train_dw() {  # share interval recipe out
   [ -f "$out/model.pt" ] && return 0
   log "train $out"
   $D train --method densewarper --store runs/motion.h5 --source "$src" --input sparse --interval "$k" $extra \
-      --batch-size 4 --option group_stride=20 --option max_val_sequences=30 --quiet --out "$out" >> runs/queue_sys.log 2>&1
+      --batch-size 4 --option group_stride=20 --option max_val_sequences=30 --quiet --out "$out" >> runs/queue_sys.log 2>&1 \
+      || { log "stopped at $out (rerun this script to resume)"; exit 1; }
   log "done $out"
 }
 run_s9() {  # share out args...
@@ -27,7 +28,8 @@ run_s9() {  # share out args...
   local src="synthetic:sb-systematic,share=$1" out=$2; shift 2
   [ -f "$out/metrics.json" ] && return 0
   log "run $out"
-  $D run --store runs/motion.h5 --source "$src" --eval-stride 16 "$@" --quiet --out "$out" >> runs/queue_sys.log 2>&1
+  $D run --store runs/motion.h5 --source "$src" --eval-stride 16 "$@" --quiet --out "$out" >> runs/queue_sys.log 2>&1 \
+      || { log "stopped at $out (rerun this script to resume)"; exit 1; }
   log "done $out"
 }
 train_ada() {  # share input-args out
@@ -35,7 +37,8 @@ train_ada() {  # share input-args out
   [ -f "$out/model.pt" ] && return 0
   log "train $out"
   $D train --method adafuse --store runs/motion.h5 --source "$src" $2 --option loss=smooth2d \
-      --option val_frames=256 --val-every 50 --max-steps 300 --quiet --out "$out" >> runs/queue_sys.log 2>&1
+      --option val_frames=256 --val-every 50 --max-steps 300 --quiet --out "$out" >> runs/queue_sys.log 2>&1 \
+      || { log "stopped at $out (rerun this script to resume)"; exit 1; }
   log "done $out"
 }
 baselines() {  # share interval (run folders under runs/sys/sS/)
