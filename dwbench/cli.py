@@ -616,6 +616,23 @@ def demo_cmd(out, max_frames, quiet):
     _exit_if_failed(summary["failed"], "demo job(s)", "rerun")  # a rerun retries them
 
 
+def _command_of(args: list[str]) -> str:
+    """``dwbench COMMAND [SUBCOMMAND]`` of a command line (what an error says was being done)."""
+    words: list[str] = ["dwbench"]
+    group: click.Group = cli
+    for a in args:
+        cmd = group.commands.get(a)
+        if cmd is None:
+            if words[1:]:
+                break
+            continue
+        words.append(a)
+        if not isinstance(cmd, click.Group):
+            break
+        group = cmd
+    return " ".join(words)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: click usage errors also become one line and exit status 2."""
     try:
@@ -630,7 +647,7 @@ def main(argv: list[str] | None = None) -> None:
     except (MemoryError, RuntimeError) as e:  # the machine, not the input: the same command fits with less at once
         from .errors import memory_fault
 
-        fault = memory_fault(e)
+        fault = memory_fault(e, _command_of(sys.argv[1:] if argv is None else argv))
         if fault is None:
             raise
         exit_with(fault)

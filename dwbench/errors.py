@@ -76,13 +76,15 @@ _ALLOCATION_FAILURES = ("can't allocate memory", "cannot allocate memory", "coul
                         "out of memory", "std::bad_alloc")
 
 
-def memory_fault(e: BaseException) -> "EnvironmentFault | None":
+def memory_fault(e: BaseException, doing: str | None = None) -> "EnvironmentFault | None":
     """The one-line fault for an allocation that failed (a ``MemoryError``, or torch's ``RuntimeError`` from its
-    CPU allocator, oneDNN or CUDA), else ``None``: any other ``RuntimeError`` is a bug and keeps its traceback."""
+    CPU allocator, oneDNN or CUDA), else ``None``: any other ``RuntimeError`` is a bug and keeps its traceback.
+    ``doing`` names what was being done (``"dwbench train"``)."""
     text = str(e)
     if not isinstance(e, MemoryError) and not any(m in text.lower() for m in _ALLOCATION_FAILURES):
         return None
     detail = text.split("DefaultCPUAllocator: ")[-1].split(". Error code")[0].strip() or "an allocation failed"
     if len(detail) > 160:
         detail = detail[:157] + "..."
-    return EnvironmentFault(f"out of memory ({detail}); lower --batch-size or --jobs, or free memory, and rerun")
+    where = f" in `{doing}`" if doing else ""
+    return EnvironmentFault(f"out of memory{where} ({detail}); lower --batch-size or --jobs, or free memory, and rerun")

@@ -162,7 +162,8 @@ def test_a_failed_torch_allocation_is_one_line_and_a_bug_keeps_its_traceback(cle
 
     monkeypatch.setattr(report, "build_table", huge)
     rc, err = cli_exit(["report", str(clean / "run")], capsys)
-    assert rc == 3 and len(err) == 1 and err[0].startswith("dwbench: error: out of memory (can't allocate"), err
+    assert rc == 3 and len(err) == 1 and err[0].startswith("dwbench: error: out of memory in `dwbench report` (can't "
+                                                            "allocate"), err
     assert "lower --batch-size" in err[0]
 
     def bug(*args, **kwargs):
